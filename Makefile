@@ -1,0 +1,34 @@
+# Two commands on a fresh machine:  make demo  and  make test
+PYTHON ?= python3
+VENV ?= .venv
+BIN = $(VENV)/bin
+
+.PHONY: demo test lint bench validate
+
+$(BIN)/emps: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e ".[test]"
+	touch $@
+
+# The built-in default case (2D dam break, Martin & Moyce geometry), its
+# snapshot and its surge front against the experiment.
+demo: $(BIN)/emps
+	$(BIN)/emps run
+	$(BIN)/python experiments/dam_break/plot_run.py runs/dam_break_2d/run.h5
+
+test: $(BIN)/emps
+	$(BIN)/ruff format --check .
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest -q
+
+lint: $(BIN)/emps
+	$(BIN)/ruff format .
+	$(BIN)/ruff check --fix .
+
+validate: $(BIN)/emps
+	$(BIN)/python experiments/dam_break/validate.py
+	$(BIN)/python experiments/hydrostatic/hydrostatic.py
+
+bench: $(BIN)/emps
+	$(BIN)/python experiments/bench/bench.py

@@ -1,0 +1,77 @@
+"""Measurements on saved frames (NumPy, host side): surge front, pressures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .state import Tag
+
+
+def surge_front(
+    x: np.ndarray, tag: np.ndarray, l0: float, min_neighbours: int = 2
+) -> float:
+    """Leading edge of the fluid along axis 0, m: the largest x of a fluid
+    particle that has at least ``min_neighbours`` fluid neighbours within
+    2.1 l0 (so that a lone droplet ahead of the front does not count).
+    In 3D, the front is averaged across the width (axis 1) in strips of 2 l0."""
+    fl = x[tag == Tag.FLUID]
+    counts = cKDTree(fl).query_ball_point(fl, 2.1 * l0, return_length=True) - 1
+    fl = fl[counts >= min_neighbours]
+    if fl.shape[1] == 2:
+        return float(fl[:, 0].max())
+    strips = np.floor(fl[:, 1] / (2 * l0)).astype(int)
+    fronts = [fl[strips == s, 0].max() for s in np.unique(strips)]
+    return float(np.mean(fronts))
+
+
+def rms_with_shift(
+    t_sim: np.ndarray,
+    z_sim: np.ndarray,
+    t_exp: np.ndarray,
+    z_exp: np.ndarray,
+    max_shift: float,
+) -> tuple[float, float, float]:
+    """RMS of z_sim(t - s) - z_exp(t) over the experiment's t: with s = 0, and
+    with the s in [0, max_shift] that minimises it (the experiment lags because
+    its gate takes time to open). Returns (rms_no_shift, rms_best, best_s)."""
+
+    def rms(s):
+        return float(
+            np.sqrt(np.mean((np.interp(t_exp - s, t_sim, z_sim) - z_exp) ** 2))
+        )
+
+    shifts = np.linspace(0.0, max_shift, int(round(max_shift / 0.005)) + 1)
+    values = [rms(s) for s in shifts]
+    k = int(np.argmin(values))
+    return rms(0.0), values[k], float(shifts[k])
+
+
+def load_csv(path) -> dict[str, np.ndarray]:
+    """A data file of ``shared/data``: '#' header lines, then named columns."""
+    lines = [
+        ln
+        for ln in Path(path).read_text().splitlines()
+        if ln and not ln.startswith("#")
+    ]
+    names = lines[0].split(",")
+    rows = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
+    return {n: rows[:, k] for k, n in enumerate(names)}
+
+
+def floor_pressure(
+    x: np.ndarray, tag: np.ndarray, p: np.ndarray, l0: float, inner=None
+):
+    """Pressures at the tank floor (vertical coordinate 0), Pa: the mean over
+    the bottom fluid row (centres at +l0/2), the mean over the first wall layer
+    (-l0/2), and their mean, the linear interpolation to the face between them.
+    ``inner``: optional (N,) bool that restricts the particles (for example
+    away from side walls). Returns (fluid_row, wall_layer, floor)."""
+    keep = np.ones(len(tag), bool) if inner is None else inner
+    z = x[:, -1]
+    fluid_row = keep & (tag == Tag.FLUID) & (np.abs(z - 0.5 * l0) < 0.5 * l0)
+    wall_row = keep & (tag == Tag.WALL) & (np.abs(z + 0.5 * l0) < 0.25 * l0)
+    pf, pw = float(p[fluid_row].mean()), float(p[wall_row].mean())
+    return pf, pw, 0.5 * (pf + pw)

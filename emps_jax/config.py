@@ -1,0 +1,353 @@
+"""Run configuration: frozen dataclasses read from TOML, unknown keys rejected.
+
+A case is a TOML file with the sections [scene], [physics], [numerics], [time]
+and [output]; every key has a default here, so a case file names only what
+differs. ``load`` resolves a built-in case name or a path, applies
+``section.key=value`` overrides, and validates everything.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+import tomli_w
+
+
+class ConfigError(ValueError):
+    """A configuration value is unknown, missing or impossible."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Block:
+    """An axis-aligned box [min, max], m."""
+
+    min: tuple[float, ...]
+    max: tuple[float, ...]
+
+
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    """Geometry. The vertical axis is the last one; the tank's inner floor is at
+    0 and its inner walls at 0 and ``tank[k]``; its top is open unless
+    ``closed_top``. ``fluid`` blocks are water, ``obstacles`` solid walls."""
+
+    dim: int = 2
+    tank: tuple[float, ...] = (0.8, 0.2)
+    fluid: tuple[Block, ...] = ()
+    obstacles: tuple[Block, ...] = ()
+    closed_top: bool = False
+    headroom: float = (
+        0.0  # m above the tank top where particles may fly; 0: tank height
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class Physics:
+    rho0: float = 1000.0  # kg/m^3
+    nu: float = 1.0e-6  # m^2/s, kinematic viscosity
+    g: float = 9.81  # m/s^2, along -last axis
+    mach: float = 0.2  # Ma = u_max / c (eq. 10)
+    u_max: float = 0.0  # m/s; 0: 2 sqrt(g H), H the tallest fluid column
+
+
+@dataclasses.dataclass(frozen=True)
+class Numerics:
+    l0: float = 0.005  # m, particle spacing
+    dtype: str = "float64"  # float32 | float64
+    re_density: float = 2.1  # r_e of number density (9), in l0
+    re_gradient: float = 2.1  # r_e of the pressure gradient (2), in l0
+    re_laplacian: float = 2.1  # r_e of the Laplacian (3), in l0
+    pressure_density: str = "rho0"  # rho dividing grad P: rho0 | local (eq. 9)
+    dt: float = 0.0  # s; 0: from courant and the other limits
+    courant: float = 0.2  # acoustic Courant number c dt / l0 when dt = 0
+    max_courant: float = 0.5  # guard: larger c dt / l0 is refused
+    allow_unstable_dt: bool = False  # pass the guard (stability studies only)
+    wall_layers: int = 2  # wall particles with pressure, in layers
+    collision_distance: float = 0.85  # in l0; 0 disables the guard
+    restitution: float = 0.2
+    skin: float = 0.6  # Verlet skin, in l0
+    capacity_multiplier: float = 1.3  # neighbour list head room
+    runaway_speed: float = 4.0  # in u_max: a faster particle stops the run
+
+
+@dataclasses.dataclass(frozen=True)
+class Time:
+    t_end: float = 0.5  # s
+    save_dt: float = 0.01  # s between frames
+    frames_per_chunk: int = 5  # frames per jitted chunk (host checks between)
+
+
+@dataclasses.dataclass(frozen=True)
+class Output:
+    dir: str = "runs/out"
+    plot: bool = True  # write snapshot.png at the end of a run
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    name: str = "custom"
+    scene: Scene = Scene()
+    physics: Physics = Physics()
+    numerics: Numerics = Numerics()
+    time: Time = Time()
+    output: Output = Output()
+
+
+SECTIONS = {
+    "scene": Scene,
+    "physics": Physics,
+    "numerics": Numerics,
+    "time": Time,
+    "output": Output,
+}
+
+
+def builtin_cases() -> dict[str, str]:
+    """Name -> one-line description of each built-in case."""
+    out = {}
+    for path in sorted(resources.files("emps_jax.cases").iterdir()):
+        if path.name.endswith(".toml"):
+            text = path.read_text()
+            first = text.splitlines()[0].lstrip("# ").strip() if text else ""
+            out[path.name[:-5]] = first
+    return out
+
+
+def _coerce(section: str, field: dataclasses.Field, value: Any) -> Any:
+    where = f"{section}.{field.name}"
+    default = field.default
+    if field.name in ("fluid", "obstacles"):
+        if not isinstance(value, list):
+            raise ConfigError(f"{where} must be a list of {{min = [...], max = [...]}}")
+        blocks = []
+        for k, item in enumerate(value):
+            if not isinstance(item, dict) or set(item) != {"min", "max"}:
+                raise ConfigError(
+                    f"{where}[{k}] must have exactly the keys min and max, got {item!r}"
+                )
+            blocks.append(
+                Block(
+                    tuple(float(v) for v in item["min"]),
+                    tuple(float(v) for v in item["max"]),
+                )
+            )
+        return tuple(blocks)
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} must be true or false, got {value!r}")
+        return value
+    if isinstance(default, tuple):
+        if not isinstance(value, list) or not all(
+            isinstance(v, (int, float)) for v in value
+        ):
+            raise ConfigError(f"{where} must be a list of numbers, got {value!r}")
+        return tuple(float(v) for v in value)
+    if isinstance(default, int):
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise ConfigError(f"{where} must be an integer, got {value!r}")
+        return value
+    if isinstance(default, float):
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            raise ConfigError(f"{where} must be a number, got {value!r}")
+        return float(value)
+    if not isinstance(value, str):
+        raise ConfigError(f"{where} must be a string, got {value!r}")
+    return value
+
+
+def from_dict(data: dict, name: str = "custom") -> Config:
+    """Build and validate a Config; unknown sections or keys raise ConfigError."""
+    kwargs: dict[str, Any] = {"name": name}
+    for section, values in data.items():
+        if section == "name":
+            kwargs["name"] = str(values)
+            continue
+        if section not in SECTIONS:
+            raise ConfigError(
+                f"unknown section [{section}]; known: {', '.join(SECTIONS)}"
+            )
+        cls = SECTIONS[section]
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = set(values) - set(fields)
+        if unknown:
+            raise ConfigError(
+                f"unknown key {section}.{sorted(unknown)[0]}; known keys of [{section}]: "
+                + ", ".join(fields)
+            )
+        kwargs[section] = cls(
+            **{k: _coerce(section, fields[k], v) for k, v in values.items()}
+        )
+    cfg = Config(**kwargs)
+    validate(cfg)
+    return cfg
+
+
+def to_dict(cfg: Config) -> dict:
+    out: dict[str, Any] = {"name": cfg.name}
+    for section in SECTIONS:
+        values = dataclasses.asdict(getattr(cfg, section))
+        out[section] = {
+            k: (list(v) if isinstance(v, tuple) else v) for k, v in values.items()
+        }
+    for key in ("fluid", "obstacles"):
+        out["scene"][key] = [
+            {"min": list(b["min"]), "max": list(b["max"])} for b in out["scene"][key]
+        ]
+    return out
+
+
+def to_toml(cfg: Config) -> str:
+    """The full resolved configuration as TOML text (round-trips via from_dict)."""
+    return tomli_w.dumps(to_dict(cfg))
+
+
+def parse_override(text: str) -> tuple[str, str, Any]:
+    """'section.key=value' -> (section, key, value); value parsed as TOML,
+    bare words as strings."""
+    if "=" not in text or "." not in text.split("=", 1)[0]:
+        raise ConfigError(f"--set expects section.key=value, got {text!r}")
+    path, raw = text.split("=", 1)
+    section, key = path.strip().split(".", 1)
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return section, key, value
+
+
+def load(
+    case: str | None = None, overrides: list[str] | tuple[str, ...] = ()
+) -> Config:
+    """A built-in case name (default ``dam_break_2d``) or a path to a TOML file,
+    with ``section.key=value`` overrides applied, validated."""
+    case = case or "dam_break_2d"
+    path = Path(case)
+    if path.suffix == ".toml" or path.exists():
+        if not path.exists():
+            raise ConfigError(f"no such case file: {case}")
+        data, name = tomllib.loads(path.read_text()), path.stem
+    else:
+        cases = builtin_cases()
+        if case not in cases:
+            raise ConfigError(
+                f"unknown case {case!r}; built-in cases: {', '.join(cases)}"
+            )
+        data = tomllib.loads(
+            resources.files("emps_jax.cases").joinpath(f"{case}.toml").read_text()
+        )
+        name = case
+    for text in overrides:
+        section, key, value = parse_override(text)
+        data.setdefault(section, {})[key] = value
+    return from_dict(data, name=data.pop("name", name) if "name" in data else name)
+
+
+def _positive(where: str, value: float) -> None:
+    if not value > 0:
+        raise ConfigError(f"{where} must be positive, got {value}")
+
+
+def validate(cfg: Config) -> None:
+    """Reject impossible values with a message that names key and value."""
+    s, ph, nu, tm = cfg.scene, cfg.physics, cfg.numerics, cfg.time
+    if s.dim not in (2, 3):
+        raise ConfigError(f"scene.dim must be 2 or 3, got {s.dim}")
+    if len(s.tank) != s.dim:
+        raise ConfigError(
+            f"scene.tank must have {s.dim} sizes for dim = {s.dim}, got {list(s.tank)}"
+        )
+    for k, size in enumerate(s.tank):
+        _positive(f"scene.tank[{k}]", size)
+    if s.headroom < 0:
+        raise ConfigError(f"scene.headroom must be >= 0, got {s.headroom}")
+    if not s.fluid:
+        raise ConfigError(
+            "scene.fluid is empty: give at least one {min = [...], max = [...]} block"
+        )
+    for key in ("fluid", "obstacles"):
+        for k, b in enumerate(getattr(s, key)):
+            if len(b.min) != s.dim or len(b.max) != s.dim:
+                raise ConfigError(
+                    f"scene.{key}[{k}] needs {s.dim} coordinates in min and max"
+                )
+            for a in range(s.dim):
+                if not b.max[a] > b.min[a]:
+                    raise ConfigError(
+                        f"scene.{key}[{k}] has max[{a}] = {b.max[a]} <= min[{a}] = {b.min[a]} (negative size)"
+                    )
+    eps = 1e-9
+    for k, b in enumerate(s.fluid):
+        for a in range(s.dim):
+            if b.min[a] < -eps or b.max[a] > s.tank[a] + eps:
+                raise ConfigError(
+                    f"scene.fluid[{k}] reaches {b.min[a]}..{b.max[a]} on axis {a}, outside the "
+                    f"tank 0..{s.tank[a]}: move the block or enlarge scene.tank"
+                )
+    for key in ("rho0", "g", "mach"):
+        _positive(f"physics.{key}", getattr(ph, key))
+    if ph.nu < 0 or ph.u_max < 0:
+        raise ConfigError(
+            f"physics.nu and physics.u_max must be >= 0, got {ph.nu}, {ph.u_max}"
+        )
+    for key in (
+        "l0",
+        "re_density",
+        "re_gradient",
+        "re_laplacian",
+        "courant",
+        "max_courant",
+        "skin",
+        "capacity_multiplier",
+        "runaway_speed",
+    ):
+        _positive(f"numerics.{key}", getattr(nu, key))
+    if nu.dtype not in ("float32", "float64"):
+        raise ConfigError(
+            f"numerics.dtype must be float32 or float64, got {nu.dtype!r}"
+        )
+    if nu.pressure_density not in ("rho0", "local"):
+        raise ConfigError(
+            f"numerics.pressure_density must be rho0 or local, got {nu.pressure_density!r}"
+        )
+    for key in ("re_density", "re_gradient", "re_laplacian"):
+        if getattr(nu, key) <= 1.0:
+            raise ConfigError(
+                f"numerics.{key} = {getattr(nu, key)} l0 reaches no neighbour: use > 1 (2.1 is usual)"
+            )
+    if nu.dt < 0 or nu.collision_distance < 0 or not 0 <= nu.restitution <= 1:
+        raise ConfigError(
+            "numerics.dt and collision_distance must be >= 0 and restitution in [0, 1]"
+        )
+    if nu.wall_layers < 1:
+        raise ConfigError(f"numerics.wall_layers must be >= 1, got {nu.wall_layers}")
+    if nu.capacity_multiplier < 1:
+        raise ConfigError(
+            f"numerics.capacity_multiplier must be >= 1, got {nu.capacity_multiplier}"
+        )
+    _positive("time.t_end", tm.t_end)
+    _positive("time.save_dt", tm.save_dt)
+    if tm.frames_per_chunk < 1:
+        raise ConfigError(
+            f"time.frames_per_chunk must be >= 1, got {tm.frames_per_chunk}"
+        )
+    if tm.save_dt > tm.t_end:
+        raise ConfigError(
+            f"time.save_dt = {tm.save_dt} s is longer than time.t_end = {tm.t_end} s"
+        )
+    smallest = min(min(b.max[a] - b.min[a] for a in range(s.dim)) for b in s.fluid)
+    if smallest < nu.l0:
+        raise ConfigError(
+            f"numerics.l0 = {nu.l0} m is larger than the thinnest fluid block ({smallest} m): lower l0"
+        )
+    if math.isnan(nu.l0):  # pragma: no cover
+        raise ConfigError("numerics.l0 is NaN")

@@ -1,0 +1,250 @@
+"""The explicit E-MPS step (Oochi et al. 2010; method.md section 2).
+
+    1. collision guard on pairs closer than collision_distance (at r^k)
+    2. predict: u* = u^k + dt (nu <lap u> + g) (eq. 1, 3);  r* = r^k + dt u*
+    3. number density at r* (9), pressure (8), for fluid and walls
+    4. correct: u^{k+1} = u* - dt/rho <grad P> (eq. 2);  r^{k+1} = r* + dt (u^{k+1} - u*)
+
+``make_step`` closes over static parameters and returns a pure function
+``step(state, nbr) -> (state, nbr)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+
+import jax.numpy as jnp
+import numpy as np
+
+from . import kernels
+from .config import Config, ConfigError
+from .neighbours import NeighborList, Neighbours
+from .state import Error, Particles, State, Tag
+
+
+@dataclasses.dataclass(frozen=True)
+class FluidParams:
+    """Static numbers of one run, derived from the configuration (SI units)."""
+
+    dim: int
+    l0: float
+    dt: float
+    rho0: float
+    nu: float
+    gravity: tuple[float, ...]  # (d,) m/s^2
+    c: float  # sound speed (eq. 10)
+    u_max: float
+    re_density: float  # m
+    re_gradient: float
+    re_laplacian: float
+    ref_density: kernels.Reference  # n0 with re_density (eq. 7)
+    ref_gradient: kernels.Reference  # n0_grad with re_gradient (eq. 6)
+    ref_laplacian: kernels.Reference  # n0, lambda0 with re_laplacian (eq. 3)
+    local_density: bool  # divide grad P by rho_i (eq. 9) instead of rho0
+    collision_distance: float  # m, 0: off
+    restitution: float
+    runaway_speed: float  # m/s
+    domain_lo: tuple[float, ...]
+    domain_hi: tuple[float, ...]
+
+    @property
+    def courant(self) -> float:
+        """Acoustic Courant number c dt / l0."""
+        return self.c * self.dt / self.l0
+
+
+def time_step_limits(cfg: Config, c: float, u_max: float) -> dict[str, float]:
+    """Largest stable dt of each kind, s: acoustic (c dt/l0 <= max_courant),
+    convective (u_max dt/l0 <= max_courant) and viscous (nu dt/l0^2 <= 1/(2d))."""
+    nu, l0 = cfg.numerics, cfg.numerics.l0
+    limits = {
+        "acoustic": nu.max_courant * l0 / c,
+        "convective": nu.max_courant * l0 / u_max,
+    }
+    if cfg.physics.nu > 0:
+        limits["viscous"] = l0 * l0 / (2 * cfg.scene.dim * cfg.physics.nu)
+    return limits
+
+
+def make_params(
+    cfg: Config, domain_lo, domain_hi, fluid_height: float, save_dt: float
+) -> FluidParams:
+    """Derive c (eq. 10), dt and the reference densities; dt is shrunk so that
+    a whole number of steps fits in ``save_dt``. Raises ConfigError if a given
+    dt is past the stability limit (unless numerics.allow_unstable_dt)."""
+    ph, nu, dim, l0 = cfg.physics, cfg.numerics, cfg.scene.dim, cfg.numerics.l0
+    u_max = ph.u_max if ph.u_max > 0 else 2.0 * math.sqrt(ph.g * fluid_height)
+    c = u_max / ph.mach
+    limits = time_step_limits(cfg, c, u_max)
+    if nu.dt > 0:
+        dt = nu.dt
+        worst = min(limits, key=limits.get)
+        if dt > limits[worst] and not nu.allow_unstable_dt:
+            raise ConfigError(
+                f"numerics.dt = {dt:.3g} s is past the {worst} stability limit "
+                f"{limits[worst]:.3g} s (acoustic Courant c dt/l0 = {c * dt / l0:.3g} > "
+                f"numerics.max_courant = {nu.max_courant}): lower numerics.dt, or set "
+                "numerics.dt = 0 to choose it from numerics.courant"
+            )
+    else:
+        dt = min(
+            nu.courant * l0 / c,
+            *(v * nu.courant / nu.max_courant for v in limits.values()),
+        )
+    dt = save_dt / math.ceil(save_dt / dt - 1e-9)
+    gravity = (0.0,) * (dim - 1) + (-ph.g,)
+    re = {k: getattr(nu, f"re_{k}") * l0 for k in ("density", "gradient", "laplacian")}
+    return FluidParams(
+        dim=dim,
+        l0=l0,
+        dt=dt,
+        rho0=ph.rho0,
+        nu=ph.nu,
+        gravity=gravity,
+        c=c,
+        u_max=u_max,
+        re_density=re["density"],
+        re_gradient=re["gradient"],
+        re_laplacian=re["laplacian"],
+        ref_density=kernels.lattice_reference(dim, l0, re["density"]),
+        ref_gradient=kernels.lattice_reference(dim, l0, re["gradient"]),
+        ref_laplacian=kernels.lattice_reference(dim, l0, re["laplacian"]),
+        local_density=nu.pressure_density == "local",
+        collision_distance=nu.collision_distance * l0,
+        restitution=nu.restitution,
+        runaway_speed=nu.runaway_speed * u_max,
+        domain_lo=tuple(float(v) for v in domain_lo),
+        domain_hi=tuple(float(v) for v in domain_hi),
+    )
+
+
+def pressure(n, n0: float, rho0: float, c: float, has_pressure):
+    """P = c^2 (rho - rho0) if rho > rho0 else 0 (eq. 8), rho = rho0 n / n0 (eq. 9)."""
+    rho = rho0 * n / n0
+    return jnp.where(has_pressure & (rho > rho0), c * c * (rho - rho0), 0.0)
+
+
+def density_and_pressure(pairs: kernels.Pairs, tag, params: FluidParams):
+    """Number density n (9) and pressure P (8) of fluid and wall particles;
+    dummies and padding get P = 0. Returns (n, p), each (N,)."""
+    n = kernels.number_density(pairs, params.re_density)
+    has_pressure = (tag == Tag.FLUID) | (tag == Tag.WALL)
+    return n, pressure(n, params.ref_density.n0, params.rho0, params.c, has_pressure)
+
+
+def with_pressure(pt: Particles, nbr: NeighborList, params: FluidParams) -> Particles:
+    """Particles with n and p evaluated at their positions (for frame 0)."""
+    pairs = kernels.pair_geometry(pt.x, nbr.idx, pt.tag, params.l0)
+    n, p = density_and_pressure(pairs, pt.tag, params)
+    return dataclasses.replace(pt, n=n, p=p)
+
+
+StepFn = Callable[[State, NeighborList], tuple[State, NeighborList]]
+
+
+def make_step(params: FluidParams, neighbours: Neighbours) -> StepFn:
+    """The jittable E-MPS step for ``params``; see the module docstring."""
+    dt, dim = params.dt, params.dim
+    safe_r = params.l0
+
+    def step(state: State, nbr: NeighborList) -> tuple[State, NeighborList]:
+        pt = state.particles
+        tag, x, v = pt.tag, pt.x, pt.v
+        dtype = x.dtype
+        fluid = tag == Tag.FLUID
+
+        # 1-2. collision guard and predictor at r^k; one gather of v_j serves both.
+        ref0 = nbr.reference_position
+        nbr = neighbours.update(x, nbr)
+        ref1 = nbr.reference_position
+        pairs = kernels.pair_geometry(x, nbr.idx, tag, safe_r)
+        dv_pairs = v[pairs.j] - v[:, None, :]
+        accel = jnp.asarray(params.gravity, dtype)
+        if params.nu > 0:
+            accel = accel + params.nu * kernels.laplacian(
+                pairs, dv_pairs, params.re_laplacian, params.ref_laplacian, dim
+            )
+        if params.collision_distance > 0:
+            v = v + kernels.collision_impulse(
+                pairs, dv_pairs, fluid, params.collision_distance, params.restitution
+            )
+        v_star = jnp.where(fluid[:, None], v + dt * accel, 0.0)
+        x_star = x + dt * v_star
+
+        # 3. number density (9) and pressure (8) at r*.
+        nbr = neighbours.update(x_star, nbr)
+        rebuilt = jnp.any(ref0 != ref1).astype(jnp.int32)
+        rebuilt += jnp.any(ref1 != nbr.reference_position).astype(jnp.int32)
+        pairs = kernels.pair_geometry(x_star, nbr.idx, tag, safe_r)
+        n, p = density_and_pressure(pairs, tag, params)
+        n0 = params.ref_density.n0
+
+        # 4. pressure gradient (2) and correction.
+        grad_p = kernels.pressure_gradient(
+            pairs, p, params.re_gradient, params.ref_gradient, dim
+        )
+        rho = (
+            params.rho0 * jnp.maximum(n / n0, 1.0)
+            if params.local_density
+            else params.rho0
+        )
+        rho = rho[:, None] if params.local_density else rho
+        dv = jnp.where(fluid[:, None], -dt * grad_p / rho, 0.0)
+        v_new = v_star + dv
+        x_new = x_star + dt * dv
+
+        new = dataclasses.replace(pt, x=x_new, v=v_new, p=p, n=n)
+        error = jnp.asarray(detect_errors(new, params), jnp.int32)
+        first = (state.error_step < 0) & (error != 0)
+        return (
+            State(
+                particles=new,
+                step=state.step + 1,
+                error=state.error | error,
+                error_step=jnp.where(first, state.step + 1, state.error_step),
+                rebuilds=state.rebuilds + rebuilt,
+            ),
+            nbr,
+        )
+
+    return step
+
+
+def detect_errors(pt: Particles, params: FluidParams):
+    """Error flags of a particle set: NaN, a particle outside the domain, a
+    particle faster than the runaway speed. Returns a () int array."""
+    active = pt.tag != Tag.INACTIVE
+    finite = (
+        jnp.all(jnp.isfinite(pt.x))
+        & jnp.all(jnp.isfinite(pt.v))
+        & jnp.all(jnp.isfinite(pt.p))
+    )
+    lo = jnp.asarray(params.domain_lo, pt.x.dtype)
+    hi = jnp.asarray(params.domain_hi, pt.x.dtype)
+    outside = jnp.any(active[:, None] & ((pt.x < lo) | (pt.x > hi)))
+    speed2 = jnp.max(jnp.where(active, jnp.sum(pt.v * pt.v, axis=1), 0.0))
+    return (
+        jnp.where(finite, 0, int(Error.NAN))
+        | jnp.where(outside, int(Error.ESCAPED), 0)
+        | jnp.where(speed2 > params.runaway_speed**2, int(Error.RUNAWAY), 0)
+    )
+
+
+def initial_state(x: np.ndarray, tag: np.ndarray, dtype) -> State:
+    """Particles at rest at x (N, d) with tags (N,)."""
+    n = x.shape[0]
+    return State(
+        particles=Particles(
+            x=jnp.asarray(x, dtype),
+            v=jnp.zeros(x.shape, dtype),
+            p=jnp.zeros(n, dtype),
+            n=jnp.zeros(n, dtype),
+            tag=jnp.asarray(tag, jnp.int8),
+        ),
+        step=jnp.zeros((), jnp.int32),
+        error=jnp.zeros((), jnp.int32),
+        error_step=jnp.full((), -1, jnp.int32),
+        rebuilds=jnp.zeros((), jnp.int32),
+    )

@@ -1,0 +1,272 @@
+"""Rollouts: chunks of nested ``lax.scan`` with host checks between chunks.
+
+A chunk advances ``frames_per_chunk`` frames of ``save_every`` steps each and
+returns the frames from the scan. After each chunk the host reads the
+neighbour-list overflow bit: on overflow the list is reallocated with more room
+and the chunk re-run from its start, so no frame is ever computed with a
+truncated list. Errors raised inside the step (NaN, escape, runaway) stop the
+run with a ``SimulationError`` after the frames before the error are handed to
+the writer. The neighbour list is rebuilt at the start of every frame, so a run
+restarted from a saved frame continues exactly as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from . import fluid, scene
+from .config import Config
+from .neighbours import NeighborList, Neighbours, overflowed
+from .state import Error, State, Tag
+
+Frame = dict[str, np.ndarray]
+
+
+class SimulationError(RuntimeError):
+    """The run became unphysical; the message says when, what and what to change."""
+
+
+@dataclasses.dataclass
+class Simulation:
+    """A configured scene ready to run. Build with ``Simulation.from_config``."""
+
+    cfg: Config
+    particles: scene.SceneParticles
+    params: fluid.FluidParams
+    neighbours: Neighbours
+    save_every: int  # steps per frame
+    n_frames: int  # frames from t = 0 to t_end
+    state: State
+    nbr: NeighborList | None = None
+    extra_capacity: int = 0
+    reallocations: int = 0
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> Simulation:
+        if cfg.numerics.dtype == "float64" and not jax.config.jax_enable_x64:
+            jax.config.update("jax_enable_x64", True)
+        sp = scene.build(cfg)
+        params = fluid.make_params(
+            cfg, sp.domain_lo, sp.domain_hi, sp.fluid_height, cfg.time.save_dt
+        )
+        cutoff = max(params.re_density, params.re_gradient, params.re_laplacian)
+        neighbours = Neighbours(
+            cutoff=cutoff,
+            skin=cfg.numerics.skin * cfg.numerics.l0,
+            origin=sp.domain_lo,
+            box=sp.domain_hi - sp.domain_lo,
+            capacity_multiplier=cfg.numerics.capacity_multiplier,
+        )
+        save_every = round(cfg.time.save_dt / params.dt)
+        n_frames = round(cfg.time.t_end / cfg.time.save_dt)
+        state = fluid.initial_state(sp.x, sp.tag, jnp.dtype(cfg.numerics.dtype))
+        return cls(cfg, sp, params, neighbours, save_every, n_frames, state)
+
+    def restore(self, frame: dict, step: int) -> None:
+        """Continue from a saved frame (x, v, p, n arrays) taken at ``step``."""
+        dtype = self.state.particles.x.dtype
+        pt = dataclasses.replace(
+            self.state.particles,
+            **{k: jnp.asarray(frame[k], dtype) for k in ("x", "v", "p", "n")},
+        )
+        self.state = dataclasses.replace(
+            self.state, particles=pt, step=jnp.asarray(step, jnp.int32)
+        )
+        self.nbr = None
+
+    @property
+    def n_particles(self) -> int:
+        return int(self.particles.x.shape[0])
+
+    @property
+    def frame_index(self) -> int:
+        return int(self.state.step) // self.save_every
+
+    def time_of(self, step) -> float:
+        return float(step) * self.params.dt
+
+    def _chunk_fn(self):
+        if getattr(self, "_chunk", None) is None:
+            self._chunk = self._make_chunk()
+        return self._chunk
+
+    def _make_chunk(self):
+        step = fluid.make_step(self.params, self.neighbours)
+        neighbours, save_every, length = (
+            self.neighbours,
+            self.save_every,
+            self.cfg.time.frames_per_chunk,
+        )
+
+        def advance_frame(carry):
+            state, nbr = carry
+            nbr = neighbours.rebuild(state.particles.x, nbr)
+            return lax.scan(
+                lambda c, _: (step(*c), None), (state, nbr), None, length=save_every
+            )[0]
+
+        def chunk(state: State, nbr: NeighborList, count):
+            def one(carry, k):
+                carry = lax.cond(k < count, advance_frame, lambda c: c, carry)
+                frame = _frame(carry[0])
+                return carry, frame
+
+            (state, nbr), frames = lax.scan(one, (state, nbr), jnp.arange(length))
+            return state, nbr, frames
+
+        return jax.jit(chunk)
+
+    def run(
+        self,
+        on_frames: Callable[[Frame], None] | None = None,
+        progress: bool = True,
+    ) -> dict:
+        """Advance to t_end, handing each chunk's frames (host NumPy arrays,
+        leading axis F) to ``on_frames``. Returns run statistics."""
+        chunk = self._chunk_fn()
+        length = self.cfg.time.frames_per_chunk
+        if self.nbr is None:
+            self.nbr = self.neighbours.allocate(
+                self.state.particles.x, self.extra_capacity
+            )
+        if int(self.state.step) == 0:
+            pt = fluid.with_pressure(self.state.particles, self.nbr, self.params)
+            self.state = dataclasses.replace(self.state, particles=pt)
+            if on_frames is not None:
+                on_frames(jax.device_get(_frame(self.state, 1)))
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(
+                total=self.n_frames, initial=self.frame_index, unit="frame", leave=False
+            )
+        t_compute, steps_done, t_start = 0.0, 0, time.perf_counter()
+        try:
+            while self.frame_index < self.n_frames:
+                count = min(length, self.n_frames - self.frame_index)
+                tries = 0
+                while True:
+                    t0 = time.perf_counter()
+                    state, nbr, frames = chunk(self.state, self.nbr, count)
+                    frames = jax.device_get(frames)
+                    t_compute += time.perf_counter() - t0
+                    if not overflowed(nbr):
+                        break
+                    tries += 1
+                    if tries > 6:
+                        raise SimulationError(
+                            f"the neighbour list kept overflowing near t = "
+                            f"{self.time_of(self.state.step):.4g} s after {tries - 1} "
+                            f"reallocations (capacity {nbr.idx.shape[1]}): particles are "
+                            "clustering; lower numerics.dt or raise numerics.capacity_multiplier"
+                        )
+                    self.extra_capacity += max(4, self.nbr.idx.shape[1] // 4)
+                    self.reallocations += 1
+                    self.nbr = self.neighbours.allocate(
+                        self.state.particles.x, self.extra_capacity
+                    )
+                frames = {k: v[:count] for k, v in frames.items()}
+                bad = np.nonzero(frames["error"] != 0)[0]
+                keep = int(bad[0]) if bad.size else count
+                if on_frames is not None and keep > 0:
+                    on_frames({k: v[:keep] for k, v in frames.items()})
+                if bad.size:
+                    raise SimulationError(self._explain(frames, int(bad[0])))
+                steps_done += count * self.save_every
+                self.state, self.nbr = state, nbr
+                if bar is not None:
+                    bar.update(count)
+        finally:
+            if bar is not None:
+                bar.close()
+        wall = time.perf_counter() - t_start
+        return {
+            "steps": steps_done,
+            "wall_s": wall,
+            "compute_s": t_compute,
+            "particle_steps_per_s": self.n_particles * steps_done / wall
+            if wall > 0
+            else 0.0,
+            "reallocations": self.reallocations,
+            "rebuilds": int(self.state.rebuilds),
+            "neighbour_capacity": int(self.nbr.idx.shape[1]),
+        }
+
+    def _explain(self, frames: Frame, k: int) -> str:
+        """Turn the error flags of frame k into advice."""
+        flags = Error(int(frames["error"][k]))
+        t = self.time_of(frames["error_step"][k])
+        p = self.params
+        courant, nu = p.courant, self.cfg.numerics
+        if nu.dt > 0:
+            smaller = f"numerics.dt = {p.dt / 2:.3g}"
+        else:
+            smaller = f"numerics.courant = {nu.courant / 2:.3g}"
+        advice = f"lower the time step (acoustic Courant c dt/l0 = {courant:.3g}; try {smaller})"
+        if courant <= nu.max_courant:
+            advice += (
+                f", lower the Mach number (physics.mach = {self.cfg.physics.mach}; dt follows) "
+                f"or refine (numerics.l0 = {p.l0:g} smaller)"
+            )
+        v, x = frames["v"][k], frames["x"][k]
+        active = self.particles.tag != Tag.INACTIVE
+        parts = []
+        if flags & Error.NAN:
+            parts.append("a position, velocity or pressure became NaN")
+        if flags & Error.RUNAWAY:
+            speed = np.sqrt(np.nansum(v * v, axis=1))
+            i = int(np.nanargmax(np.where(active, speed, 0)))
+            parts.append(
+                f"particle {i} ({Tag(self.particles.tag[i]).name.lower()}) reached "
+                f"{speed[i]:.3g} m/s, over the runaway speed {p.runaway_speed:.3g} m/s "
+                f"(numerics.runaway_speed = {self.cfg.numerics.runaway_speed} u_max)"
+            )
+        if flags & Error.ESCAPED:
+            lo, hi = np.asarray(p.domain_lo), np.asarray(p.domain_hi)
+            out = np.nonzero(active & np.any((x < lo) | (x > hi), axis=1))[0]
+            where = (
+                f"particle {out[0]} at {np.round(x[out[0]], 4).tolist()} m"
+                if out.size
+                else "a particle"
+            )
+            parts.append(
+                f"{where} left the domain {np.round(lo, 4).tolist()}..{np.round(hi, 4).tolist()} m "
+                "(raise scene.headroom if it is a real splash)"
+            )
+        return (
+            f"run stopped at t = {t:.4g} s (step {int(frames['error_step'][k])}): "
+            + "; ".join(parts)
+            + f". To fix: {advice}."
+        )
+
+
+def _frame(s: State, lead: int | None = None) -> dict:
+    """The saved fields of a state, with a leading frame axis of ``lead``."""
+    pt = s.particles
+    out = {"x": pt.x, "v": pt.v, "p": pt.p, "n": pt.n, "step": s.step}
+    out.update(error=s.error, error_step=s.error_step)
+    if lead is not None:
+        out = {k: jnp.broadcast_to(v, (lead, *jnp.shape(v))) for k, v in out.items()}
+    return out
+
+
+def run_steps(sim: Simulation, n_steps: int) -> State:
+    """Advance ``n_steps`` one jitted step at a time (reference for tests)."""
+    step = jax.jit(fluid.make_step(sim.params, sim.neighbours))
+    state, nbr = sim.state, sim.nbr
+    if nbr is None:
+        nbr = sim.neighbours.allocate(state.particles.x, sim.extra_capacity)
+    rebuild = jax.jit(sim.neighbours.rebuild)
+    for _ in range(n_steps):
+        if int(state.step) % sim.save_every == 0:
+            nbr = rebuild(state.particles.x, nbr)
+        state, nbr = step(state, nbr)
+    return state

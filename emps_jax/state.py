@@ -1,0 +1,69 @@
+"""Pytrees that carry a simulation: particle tags, error flags, particles, state.
+
+Sizes are static: the particle count N and dimension d never change in a run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+
+import jax
+from jax import Array
+
+
+class Tag(enum.IntEnum):
+    """What a particle is. Stored as int8 in ``Particles.tag``."""
+
+    FLUID = 0  # moves; number density, pressure, gradient, Laplacian
+    WALL = 1  # fixed; gets a pressure and pushes fluid away
+    DUMMY = 2  # fixed; counts in number density only (fills r_e behind walls)
+    RIGID = 3  # belongs to a rigid body (reserved for the rigid-body module)
+    INACTIVE = 4  # padding: takes part in nothing
+
+
+TAG_NAMES = [t.name.lower() for t in Tag]
+
+
+class Error(enum.IntFlag):
+    """Bit flags raised inside the jitted step and read on the host."""
+
+    NONE = 0
+    NAN = 1  # a position, velocity or pressure is not finite
+    ESCAPED = 2  # a particle left the simulation domain
+    RUNAWAY = 4  # a particle is faster than the runaway speed
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Particles:
+    """All particles of a scene.
+
+    x: (N, d) position, m.  v: (N, d) velocity, m/s.
+    p: (N,) pressure, Pa (eq. 8).  n: (N,) number density (eq. 9, unitless).
+    tag: (N,) int8 ``Tag``.
+    """
+
+    x: Array
+    v: Array
+    p: Array
+    n: Array
+    tag: Array
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class State:
+    """Everything that changes from step to step.
+
+    step: () int32 number of steps taken since t = 0 (t = step * dt).
+    error: () int32 ``Error`` flags, OR-ed over the steps.
+    error_step: () int32 first step at which an error was raised (-1: none).
+    rebuilds: () int32 neighbour-list rebuilds so far (diagnostic).
+    """
+
+    particles: Particles
+    step: Array
+    error: Array
+    error_step: Array
+    rebuilds: Array

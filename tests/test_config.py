@@ -1,0 +1,104 @@
+import pytest
+
+from emps_jax import config
+from emps_jax.config import ConfigError
+from emps_jax.fluid import make_params
+from emps_jax.scene import build
+
+
+def base(**sections):
+    data = {
+        "scene": {
+            "dim": 2,
+            "tank": [0.4, 0.2],
+            "fluid": [{"min": [0, 0], "max": [0.1, 0.1]}],
+        },
+        "numerics": {"l0": 0.01},
+    }
+    for k, v in sections.items():
+        data.setdefault(k, {}).update(v)
+    return data
+
+
+def test_builtin_cases_load():
+    cases = config.builtin_cases()
+    for name in ("dam_break_2d", "dam_break_3d", "hydrostatic_2d"):
+        assert name in cases
+        cfg = config.load(name)
+        assert cfg.name == name
+    assert config.load().name == "dam_break_2d"  # the default case
+
+
+def test_toml_round_trip_and_overrides():
+    cfg = config.load(
+        "dam_break_2d",
+        ["numerics.l0=0.005", "numerics.dtype=float32", "time.t_end=0.1"],
+    )
+    assert (
+        cfg.numerics.l0 == 0.005
+        and cfg.numerics.dtype == "float32"
+        and cfg.time.t_end == 0.1
+    )
+    import tomllib
+
+    again = config.from_dict(tomllib.loads(config.to_toml(cfg)))
+    assert again == cfg
+
+
+@pytest.mark.parametrize(
+    "data, words",
+    [
+        (base(numerics={"l00": 0.1}), ["numerics.l00", "known keys"]),
+        (dict(base(), solver={"x": 1}), ["[solver]"]),
+        (base(scene={"tank": [-0.4, 0.2]}), ["scene.tank[0]", "-0.4"]),
+        (
+            base(scene={"fluid": [{"min": [0, 0], "max": [0.5, 0.1]}]}),
+            ["scene.fluid[0]", "0.5", "outside the tank"],
+        ),
+        (
+            base(scene={"fluid": [{"min": [0.2, 0], "max": [0.1, 0.1]}]}),
+            ["max[0]", "negative size"],
+        ),
+        (base(numerics={"dtype": "float16"}), ["numerics.dtype", "float16"]),
+        (base(numerics={"l0": "fine"}), ["numerics.l0", "number"]),
+        (base(time={"save_dt": 2.0}), ["time.save_dt"]),
+        (base(numerics={"l0": 0.5}), ["numerics.l0", "thinnest"]),
+    ],
+)
+def test_bad_configuration_names_key_and_value(data, words):
+    with pytest.raises(ConfigError) as err:
+        config.from_dict(data)
+    for w in words:
+        assert w in str(err.value)
+
+
+def test_unknown_case_and_bad_override():
+    with pytest.raises(ConfigError, match="unknown case 'nope'"):
+        config.load("nope")
+    with pytest.raises(ConfigError, match="section.key=value"):
+        config.load("dam_break_2d", ["l0=1"])
+
+
+def test_time_step_guard():
+    cfg = config.from_dict(base(numerics={"dt": 1e-3}))
+    sp = build(cfg)
+    with pytest.raises(ConfigError) as err:
+        make_params(cfg, sp.domain_lo, sp.domain_hi, sp.fluid_height, cfg.time.save_dt)
+    msg = str(err.value)
+    assert "numerics.dt = 0.001" in msg and "Courant" in msg and "max_courant" in msg
+    # the explicit, documented escape hatch for stability studies
+    cfg = config.from_dict(base(numerics={"dt": 1e-3, "allow_unstable_dt": True}))
+    params = make_params(
+        cfg, sp.domain_lo, sp.domain_hi, sp.fluid_height, cfg.time.save_dt
+    )
+    assert params.courant > cfg.numerics.max_courant
+    # automatic dt respects the Courant number and divides save_dt
+    cfg = config.from_dict(base())
+    params = make_params(
+        cfg, sp.domain_lo, sp.domain_hi, sp.fluid_height, cfg.time.save_dt
+    )
+    assert params.courant <= cfg.numerics.courant + 1e-12
+    steps = cfg.time.save_dt / params.dt
+    assert abs(steps - round(steps)) < 1e-9
+    # sound speed from Ma = 0.2 and u_max = 2 sqrt(g H) (eq. 10)
+    assert params.c == pytest.approx(2 * (9.81 * 0.1) ** 0.5 / 0.2)

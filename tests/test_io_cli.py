@@ -1,0 +1,113 @@
+"""HDF5 run files and the emps command, on a tiny dam break."""
+
+import h5py
+import numpy as np
+import pytest
+
+from emps_jax import cli, io
+
+TINY = [
+    "numerics.l0=0.005715",
+    "time.save_dt=0.01",
+    "time.frames_per_chunk=2",
+    "scene.tank=[0.3429, 0.1715]",
+    "output.plot=false",
+]
+
+
+def emps(*args):
+    return cli.main(list(args))
+
+
+def sets(extra=()):
+    out = []
+    for s in TINY + list(extra):
+        out += ["--set", s]
+    return out
+
+
+def test_run_file_layout_and_restart(tmp_path, capsys):
+    assert (
+        emps(
+            "run",
+            "dam_break_2d",
+            "--out",
+            str(tmp_path / "a"),
+            "--quiet",
+            *sets(["time.t_end=0.04"]),
+        )
+        == 0
+    )
+    out = capsys.readouterr().out
+    assert "run.h5" in out and "particle-steps/s" in out
+    path = tmp_path / "a" / "run.h5"
+    with h5py.File(path) as f:
+        assert f.attrs["dim"] == 2 and f.attrs["l0"] == pytest.approx(0.005715)
+        assert "[numerics]" in f.attrs["config"]
+        n = f.attrs["n_particles"]
+        assert f["particles/tag"].shape == (n,)
+        assert list(f["particles/tag"].attrs["names"][:3]) == ["fluid", "wall", "dummy"]
+        assert f["frames/x"].shape == (5, n, 2) and f["frames/p"].shape == (5, n)
+        np.testing.assert_allclose(
+            f["frames/t"][:], [0, 0.01, 0.02, 0.03, 0.04], atol=1e-12
+        )
+        whole = f["frames/x"][-1]
+
+    # run half, restart from the file, and land where the whole run did
+    assert (
+        emps(
+            "run",
+            "dam_break_2d",
+            "--out",
+            str(tmp_path / "b"),
+            "--quiet",
+            *sets(["time.t_end=0.02"]),
+        )
+        == 0
+    )
+    half = tmp_path / "b" / "run.h5"
+    assert (
+        emps("run", "--restart", str(half), "--quiet", "--set", "time.t_end=0.04") == 0
+    )
+    with h5py.File(half) as f:
+        np.testing.assert_allclose(
+            f["frames/t"][:], [0, 0.01, 0.02, 0.03, 0.04], atol=1e-12
+        )
+        np.testing.assert_allclose(f["frames/x"][-1], whole, rtol=0, atol=1e-10)
+
+
+def test_unstable_run_keeps_frames_and_exits_nonzero(tmp_path, capsys):
+    code = emps(
+        "run",
+        "dam_break_2d",
+        "--out",
+        str(tmp_path),
+        "--quiet",
+        *sets(
+            ["numerics.dt=0.002", "numerics.allow_unstable_dt=true", "time.t_end=0.3"]
+        ),
+    )
+    assert code == 3
+    err = capsys.readouterr().err
+    assert "run stopped at t =" in err and "frames up to the error are kept" in err
+    with h5py.File(
+        tmp_path / "run.h5"
+    ) as f:  # readable, with the frame before the error
+        assert f["frames/t"].shape[0] >= 1
+        assert np.isfinite(f["frames/x"][:]).all()
+
+
+def test_cli_rejects_bad_input(tmp_path, capsys):
+    assert emps("run", "dam_break_2d", "--set", "numerics.l00=1") == 2
+    assert "unknown key numerics.l00" in capsys.readouterr().err
+    assert emps("run", "no_such_case") == 2
+    assert "built-in cases" in capsys.readouterr().err
+    assert emps("run", "--restart", str(tmp_path / "missing.h5")) == 2
+    assert "no such run file" in capsys.readouterr().err
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as f:
+        f["x"] = 1
+    with pytest.raises(io.RunFileError, match="not an emps-jax run"):
+        io.open_run(other)
+    assert emps("cases") == 0
+    assert "dam_break_2d" in capsys.readouterr().out

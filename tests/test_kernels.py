@@ -1,0 +1,116 @@
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from emps_jax import kernels
+from emps_jax.state import Tag
+
+
+def lattice(dim, n, l0):
+    axes = [np.arange(n) * l0] * dim
+    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, dim)
+
+
+def brute_idx(x, cutoff):
+    """Dense (N, K) neighbour indices by KD-tree, padded with N."""
+    lists = cKDTree(x).query_ball_point(x, cutoff)
+    k = max(len(s) for s in lists)
+    idx = np.full((len(x), k), len(x), np.int32)
+    for i, s in enumerate(lists):
+        s = [j for j in s if j != i]
+        idx[i, : len(s)] = s
+    return jnp.asarray(idx)
+
+
+def test_reference_values_2d_by_hand():
+    # re = 2.1 l0 on a square lattice: 4 neighbours at l0, 4 at sqrt2 l0, 4 at 2 l0.
+    re = 2.1
+    rs = [1.0] * 4 + [math.sqrt(2)] * 4 + [2.0] * 4
+    w = [re / r + r / re - 2 for r in rs]
+    wg = [re / r - r / re for r in rs]
+    ref = kernels.lattice_reference(2, 1.0, re)
+    assert ref.n0 == pytest.approx(sum(w), rel=1e-14)
+    assert ref.n0_grad == pytest.approx(sum(wg), rel=1e-14)
+    lam = sum(r * r * wi for r, wi in zip(rs, w, strict=True)) / sum(w)
+    assert ref.lambda0 == pytest.approx(lam, rel=1e-14)
+    # lambda0 scales with l0^2, n0 does not depend on l0.
+    ref2 = kernels.lattice_reference(2, 0.01, 0.021)
+    assert ref2.n0 == pytest.approx(ref.n0, rel=1e-12)
+    assert ref2.lambda0 == pytest.approx(ref.lambda0 * 1e-4, rel=1e-12)
+
+
+def test_reference_values_3d_count():
+    # re = 2.1 l0 on a cubic lattice: 6 + 12 + 8 + 6 neighbours (r = 1, sqrt2, sqrt3, 2).
+    re = 2.1
+    groups = {1.0: 6, math.sqrt(2): 12, math.sqrt(3): 8, 2.0: 6}
+    n0 = sum(k * (re / r + r / re - 2) for r, k in groups.items())
+    assert kernels.lattice_reference(3, 1.0, re).n0 == pytest.approx(n0, rel=1e-14)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_operators_exact_in_bulk(dim):
+    l0, re = 0.01, 0.021
+    n = 11 if dim == 2 else 9
+    x = lattice(dim, n, l0)
+    idx = brute_idx(x, re)
+    tag = jnp.zeros(len(x), jnp.int8) + Tag.FLUID
+    pairs = kernels.pair_geometry(jnp.asarray(x), idx, tag, l0)
+    ref = kernels.lattice_reference(dim, l0, re)
+    centre = np.argmin(np.sum((x - x.mean(0)) ** 2, axis=1))
+    bulk = np.all(np.abs(x - x[centre]) <= 2 * l0 + 1e-12, axis=1)
+
+    # number density (9) equals n0 in the bulk
+    nd = kernels.number_density(pairs, re)
+    np.testing.assert_allclose(nd[bulk], ref.n0, rtol=1e-12)
+
+    # gradient (2) of a linear pressure is exact in the bulk
+    a = np.arange(1, dim + 1) * 100.0
+    p = jnp.asarray(x @ a + 5e3)
+    grad = kernels.pressure_gradient(pairs, p, re, ref, dim)
+    np.testing.assert_allclose(
+        np.asarray(grad)[bulk], np.broadcast_to(a, (bulk.sum(), dim)), rtol=1e-10
+    )
+
+    # Laplacian (3) of |x|^2 is 2d in the bulk
+    u = np.zeros_like(x)
+    u[:, 0] = np.sum(x * x, axis=1)
+    u = jnp.asarray(u)
+    du = u[pairs.j] - u[:, None, :]
+    lap = kernels.laplacian(pairs, du, re, ref, dim)
+    np.testing.assert_allclose(np.asarray(lap)[bulk, 0], 2 * dim, rtol=1e-10)
+    np.testing.assert_allclose(np.asarray(lap)[bulk, 1:], 0, atol=1e-9)
+
+
+def test_dummies_count_in_density_but_not_in_gradient():
+    l0, re = 1.0, 2.1
+    x = lattice(2, 9, l0)
+    idx = brute_idx(x, re)
+    tag = np.full(len(x), Tag.FLUID, np.int8)
+    tag[x[:, 1] < 1.5] = Tag.DUMMY
+    pairs = kernels.pair_geometry(jnp.asarray(x), idx, jnp.asarray(tag), l0)
+    ref = kernels.lattice_reference(2, l0, re)
+    centre = 4 * 9 + 4
+    assert float(kernels.number_density(pairs, re)[centre]) == pytest.approx(ref.n0)
+    # uniform pressure: dummies push nobody, so a particle beside them has only
+    # its partners above in the sum and its gradient points up, away from them
+    g = kernels.pressure_gradient(pairs, jnp.ones(len(x)), re, ref, 2)
+    row2 = 4 * 9 + 2
+    assert float(g[row2, 1]) > 0.5
+    assert abs(float(g[centre, 1])) < 1e-12  # out of the dummies' reach: balanced
+
+
+def test_collision_stops_closing_pair_and_keeps_momentum():
+    x = jnp.asarray([[0.0, 0.0], [0.8, 0.0]])
+    v = jnp.asarray([[1.0, 0.0], [-1.0, 0.0]])
+    idx = jnp.asarray([[1], [0]], jnp.int32)
+    tag = jnp.zeros(2, jnp.int8)
+    pairs = kernels.pair_geometry(x, idx, tag, 1.0)
+    dv = kernels.collision_impulse(
+        pairs, v[pairs.j] - v[:, None, :], tag == 0, 0.85, 0.2
+    )
+    v_new = v + dv
+    np.testing.assert_allclose(v_new.sum(0), 0.0, atol=1e-15)  # momentum
+    np.testing.assert_allclose(v_new[:, 0], [-0.2, 0.2], rtol=1e-12)  # restitution 0.2

@@ -1,0 +1,97 @@
+"""Rollout mechanics on a tiny dam break (a / l0 = 10), float64."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from emps_jax import config
+from emps_jax.rollout import Simulation, SimulationError, run_steps
+
+TINY = [
+    "numerics.l0=0.005715",
+    "time.t_end=0.04",
+    "time.save_dt=0.01",
+    "time.frames_per_chunk=2",
+    "scene.tank=[0.3429, 0.1715]",
+]
+
+
+def tiny(*extra):
+    return Simulation.from_config(config.load("dam_break_2d", TINY + list(extra)))
+
+
+def collect(sim):
+    frames = []
+    sim.run(on_frames=frames.append, progress=False)
+    return {k: np.concatenate([f[k] for f in frames]) for k in frames[0]}
+
+
+def test_chunked_scan_equals_stepping_one_at_a_time():
+    sim = tiny()
+    start = sim.state
+    frames = collect(sim)
+    ref = Simulation.from_config(sim.cfg)
+    state = run_steps(ref, int(sim.state.step))
+    assert int(state.step) == int(sim.state.step) == 4 * sim.save_every
+    np.testing.assert_allclose(
+        np.asarray(state.particles.x),
+        np.asarray(sim.state.particles.x),
+        rtol=0,
+        atol=1e-12,
+    )
+    np.testing.assert_allclose(
+        frames["x"][-1], np.asarray(sim.state.particles.x), atol=0
+    )
+    assert frames["x"].shape[0] == 5  # frames at t = 0, 0.01, ..., 0.04
+    assert not np.allclose(frames["x"][0], frames["x"][-1])  # it moved
+    assert start.particles.x.shape == sim.state.particles.x.shape
+
+
+def test_overflow_reallocates_and_matches_a_large_list():
+    small = tiny("numerics.capacity_multiplier=1.0")
+    out_small = collect(small)
+    assert small.reallocations >= 1  # the collapse packs particles: the list overflowed
+    big = tiny()
+    big.extra_capacity = 40
+    out_big = collect(big)
+    assert big.reallocations == 0
+    np.testing.assert_allclose(out_small["x"], out_big["x"], rtol=0, atol=1e-10)
+
+
+def test_instability_stops_with_message_and_keeps_frames():
+    sim = tiny("numerics.dt=0.002", "numerics.allow_unstable_dt=true", "time.t_end=0.3")
+    frames = []
+    with pytest.raises(SimulationError) as err:
+        sim.run(on_frames=frames.append, progress=False)
+    msg = str(err.value)
+    print(msg)
+    assert "run stopped at t =" in msg and "numerics.courant" in msg
+    kept = np.concatenate([f["step"] for f in frames]) if frames else np.array([0])
+    assert np.all(np.concatenate([f["error"] for f in frames]) == 0)
+    assert kept[0] == 0  # the first frame was handed over before the error
+
+
+def test_float32_runs_and_stays_close_to_float64():
+    a = collect(tiny("numerics.dtype=float32"))
+    b = collect(tiny())
+    assert a["x"].dtype == np.float32
+    fl = tiny().particles.tag == 0
+    err = np.abs(a["x"][-1][fl] - b["x"][-1][fl]).max()
+    print(f"float32 vs float64 after 0.04 s: max position difference {err:.2e} m")
+    assert (
+        err < 0.5 * 0.005715
+    )  # chaotic divergence stays below half a spacing this early
+
+
+def test_restore_continues_exactly():
+    whole = tiny()
+    out = collect(whole)
+    part = tiny()
+    part.cfg = dataclasses.replace(part.cfg)
+    first = collect(tiny("time.t_end=0.02"))
+    part.restore(
+        {k: first[k][-1] for k in ("x", "v", "p", "n")}, int(first["step"][-1])
+    )
+    rest = collect(part)
+    np.testing.assert_allclose(rest["x"][-1], out["x"][-1], rtol=0, atol=1e-10)

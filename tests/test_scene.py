@@ -1,0 +1,68 @@
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from emps_jax import config, kernels
+from emps_jax.scene import build
+from emps_jax.state import Tag
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_tank_walls_fill_the_reach_of_every_particle(dim):
+    tank = [0.2, 0.1] if dim == 2 else [0.1, 0.06, 0.08]
+    fluid = {"min": [0.0] * dim, "max": [0.05] * (dim - 1) + [0.06]}
+    cfg = config.from_dict(
+        {
+            "scene": {"dim": dim, "tank": tank, "fluid": [fluid]},
+            "numerics": {"l0": 0.01},
+        }
+    )
+    sp = build(cfg)
+    l0 = 0.01
+    fl = sp.x[sp.tag == Tag.FLUID]
+    assert len(fl) == 5 ** (dim - 1) * 6
+    # fluid sits half a spacing inside the tank faces
+    assert fl.min() == pytest.approx(0.5 * l0)
+    # every fluid and wall particle near the floor sees a full lattice: n = n0
+    ref = kernels.lattice_reference(dim, l0, 2.1 * l0)
+    tree = cKDTree(sp.x)
+    bottom = (sp.tag != Tag.DUMMY) & (sp.x[:, -1] < 0.02)
+    lateral = np.all((sp.x[:, :-1] > 0.03) & (sp.x[:, :-1] < 0.04), axis=1)
+    for i in np.nonzero(bottom & lateral & (sp.x[:, -1] < 0))[0]:  # wall particles
+        d = np.array(
+            [
+                np.linalg.norm(sp.x[j] - sp.x[i])
+                for j in tree.query_ball_point(sp.x[i], 2.1 * l0)
+                if j != i
+            ]
+        )
+        n = np.sum(2.1 * l0 / d + d / (2.1 * l0) - 2)
+        assert n == pytest.approx(ref.n0, rel=1e-9)
+    # the two wall layers carry pressure, the next ones are dummies
+    floor = lateral & (sp.x[:, -1] < 0)
+    depths = sorted({round(-z / l0 - 0.5) for z in sp.x[floor, -1]})
+    assert depths == [0, 1, 2, 3]
+    for i in np.nonzero(floor)[0]:
+        layer = round(-sp.x[i, -1] / l0 - 0.5)
+        assert sp.tag[i] == (Tag.WALL if layer < 2 else Tag.DUMMY)
+    # domain: above the open top by the tank height
+    assert sp.domain_hi[-1] == pytest.approx(2 * tank[-1])
+
+
+def test_obstacle_becomes_wall():
+    cfg = config.from_dict(
+        {
+            "scene": {
+                "dim": 2,
+                "tank": [0.3, 0.1],
+                "fluid": [{"min": [0, 0], "max": [0.1, 0.05]}],
+                "obstacles": [{"min": [0.2, 0.0], "max": [0.24, 0.04]}],
+            },
+            "numerics": {"l0": 0.01},
+        }
+    )
+    sp = build(cfg)
+    inside = np.all((sp.x > [0.2, 0.0]) & (sp.x < [0.24, 0.04]), axis=1)
+    assert inside.sum() == 16
+    assert set(sp.tag[inside]) <= {Tag.WALL, Tag.DUMMY}
+    assert (sp.tag[inside] == Tag.WALL).sum() >= 12

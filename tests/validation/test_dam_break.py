@@ -1,0 +1,54 @@
+"""Whole-case checks against published data and exact solutions.
+
+The coarse checks run in CI; ``-m slow`` runs the resolutions of the issue."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(
+    0, str(Path(__file__).resolve().parents[2] / "experiments" / "dam_break")
+)
+sys.path.insert(
+    0, str(Path(__file__).resolve().parents[2] / "experiments" / "hydrostatic")
+)
+
+from emps_jax import analysis  # noqa: E402
+
+
+def front_errors(res, shared_data):
+    import validate
+
+    data = analysis.load_csv(shared_data / "martin_moyce_1952_surge_front.csv")
+    T, Z, _, _ = validate.front_history(res, "float64")
+    return analysis.rms_with_shift(T, Z, data["T"], data["Z"], 0.25)
+
+
+def test_coarse_dam_break_front_against_martin_moyce(shared_data):
+    rms0, rms, shift = front_errors(20, shared_data)
+    print(
+        f"a/l0 = 20: RMS |Z - Z_exp| = {rms0:.3f} unshifted, {rms:.3f} with shift {shift:.3f}"
+    )
+    assert rms0 <= 0.35
+    assert rms <= 0.12 and shift <= 0.25
+
+
+@pytest.mark.slow
+def test_dam_break_front_a_over_l0_40(shared_data):
+    rms0, rms, shift = front_errors(40, shared_data)
+    print(
+        f"a/l0 = 40: RMS |Z - Z_exp| = {rms0:.3f} unshifted, {rms:.3f} with shift {shift:.3f}"
+    )
+    assert rms0 <= 0.35
+    assert rms <= 0.12 and shift <= 0.25
+
+
+def test_hydrostatic_floor_pressure():
+    import hydrostatic
+
+    r = hydrostatic.run(["numerics.l0=0.005", "time.t_end=2.0"])
+    print({k: v for k, v in r.items() if not k.startswith("_")})
+    assert abs(r["p_floor_error"]) <= 0.05
+    assert np.isfinite(r["max_speed_all"])
