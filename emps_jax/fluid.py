@@ -126,18 +126,17 @@ def pressure(n, n0: float, rho0: float, c: float, has_pressure):
     return jnp.where(has_pressure & (rho > rho0), c * c * (rho - rho0), 0.0)
 
 
-def density_and_pressure(pairs: kernels.Pairs, tag, params: FluidParams):
+def density_and_pressure(x, idx, tag, params: FluidParams):
     """Number density n (9) and pressure P (8) of fluid and wall particles;
     dummies and padding get P = 0. Returns (n, p), each (N,)."""
-    n = kernels.number_density(pairs, params.re_density)
+    n = kernels.number_density(x, idx, tag, params.re_density, params.l0)
     has_pressure = (tag == Tag.FLUID) | (tag == Tag.WALL)
     return n, pressure(n, params.ref_density.n0, params.rho0, params.c, has_pressure)
 
 
 def with_pressure(pt: Particles, nbr: NeighborList, params: FluidParams) -> Particles:
     """Particles with n and p evaluated at their positions (for frame 0)."""
-    pairs = kernels.pair_geometry(pt.x, nbr.idx, pt.tag, params.l0)
-    n, p = density_and_pressure(pairs, pt.tag, params)
+    n, p = density_and_pressure(pt.x, nbr.idx, pt.tag, params)
     return dataclasses.replace(pt, n=n, p=p)
 
 
@@ -155,21 +154,26 @@ def make_step(params: FluidParams, neighbours: Neighbours) -> StepFn:
         dtype = x.dtype
         fluid = tag == Tag.FLUID
 
-        # 1-2. collision guard and predictor at r^k; one gather of v_j serves both.
+        # 1-2. collision guard and predictor at r^k, in one pass over the pairs.
         ref0 = nbr.reference_position
         nbr = neighbours.update(x, nbr)
         ref1 = nbr.reference_position
-        pairs = kernels.pair_geometry(x, nbr.idx, tag, safe_r)
-        dv_pairs = v[pairs.j] - v[:, None, :]
-        accel = jnp.asarray(params.gravity, dtype)
-        if params.nu > 0:
-            accel = accel + params.nu * kernels.laplacian(
-                pairs, dv_pairs, params.re_laplacian, params.ref_laplacian, dim
+
+        def predictor_terms(pairs):
+            dv = v[pairs.j] - v
+            lap = kernels.laplacian_term(pairs, dv, params.re_laplacian)
+            hit = kernels.collision_term(
+                pairs, dv, params.collision_distance, params.restitution
             )
-        if params.collision_distance > 0:
-            v = v + kernels.collision_impulse(
-                pairs, dv_pairs, fluid, params.collision_distance, params.restitution
-            )
+            return lap, hit
+
+        zero = jnp.zeros_like(v)
+        lap, hit = kernels.pair_sum(
+            x, nbr.idx, tag, safe_r, predictor_terms, (zero, zero)
+        )
+        lap_scale = 2.0 * dim / (params.ref_laplacian.lambda0 * params.ref_laplacian.n0)
+        accel = jnp.asarray(params.gravity, dtype) + params.nu * lap_scale * lap
+        v = v + hit if params.collision_distance > 0 else v
         v_star = jnp.where(fluid[:, None], v + dt * accel, 0.0)
         x_star = x + dt * v_star
 
@@ -177,13 +181,12 @@ def make_step(params: FluidParams, neighbours: Neighbours) -> StepFn:
         nbr = neighbours.update(x_star, nbr)
         rebuilt = jnp.any(ref0 != ref1).astype(jnp.int32)
         rebuilt += jnp.any(ref1 != nbr.reference_position).astype(jnp.int32)
-        pairs = kernels.pair_geometry(x_star, nbr.idx, tag, safe_r)
-        n, p = density_and_pressure(pairs, tag, params)
+        n, p = density_and_pressure(x_star, nbr.idx, tag, params)
         n0 = params.ref_density.n0
 
         # 4. pressure gradient (2) and correction.
         grad_p = kernels.pressure_gradient(
-            pairs, p, params.re_gradient, params.ref_gradient, dim
+            x_star, nbr.idx, tag, p, params.re_gradient, params.ref_gradient, safe_r
         )
         rho = (
             params.rho0 * jnp.maximum(n / n0, 1.0)

@@ -57,19 +57,19 @@ def test_operators_exact_in_bulk(dim):
     x = lattice(dim, n, l0)
     idx = brute_idx(x, re)
     tag = jnp.zeros(len(x), jnp.int8) + Tag.FLUID
-    pairs = kernels.pair_geometry(jnp.asarray(x), idx, tag, l0)
+    xj = jnp.asarray(x)
     ref = kernels.lattice_reference(dim, l0, re)
     centre = np.argmin(np.sum((x - x.mean(0)) ** 2, axis=1))
     bulk = np.all(np.abs(x - x[centre]) <= 2 * l0 + 1e-12, axis=1)
 
     # number density (9) equals n0 in the bulk
-    nd = kernels.number_density(pairs, re)
+    nd = kernels.number_density(xj, idx, tag, re, l0)
     np.testing.assert_allclose(nd[bulk], ref.n0, rtol=1e-12)
 
     # gradient (2) of a linear pressure is exact in the bulk
     a = np.arange(1, dim + 1) * 100.0
     p = jnp.asarray(x @ a + 5e3)
-    grad = kernels.pressure_gradient(pairs, p, re, ref, dim)
+    grad = kernels.pressure_gradient(xj, idx, tag, p, re, ref, l0)
     np.testing.assert_allclose(
         np.asarray(grad)[bulk], np.broadcast_to(a, (bulk.sum(), dim)), rtol=1e-10
     )
@@ -77,11 +77,22 @@ def test_operators_exact_in_bulk(dim):
     # Laplacian (3) of |x|^2 is 2d in the bulk
     u = np.zeros_like(x)
     u[:, 0] = np.sum(x * x, axis=1)
-    u = jnp.asarray(u)
-    du = u[pairs.j] - u[:, None, :]
-    lap = kernels.laplacian(pairs, du, re, ref, dim)
+    lap = kernels.laplacian(xj, idx, tag, jnp.asarray(u), re, ref, l0)
     np.testing.assert_allclose(np.asarray(lap)[bulk, 0], 2 * dim, rtol=1e-10)
     np.testing.assert_allclose(np.asarray(lap)[bulk, 1:], 0, atol=1e-9)
+
+    # the one-column-at-a-time sum gives the same numbers as the fused one
+    looped = kernels.pair_sum(
+        xj,
+        idx,
+        tag,
+        l0,
+        lambda pr: kernels.gradient_term(pr, p, re),
+        jnp.zeros_like(xj),
+    )
+    np.testing.assert_allclose(
+        np.asarray(looped) * dim / ref.n0_grad, grad, rtol=1e-12, atol=1e-9
+    )
 
 
 def test_dummies_count_in_density_but_not_in_gradient():
@@ -90,13 +101,15 @@ def test_dummies_count_in_density_but_not_in_gradient():
     idx = brute_idx(x, re)
     tag = np.full(len(x), Tag.FLUID, np.int8)
     tag[x[:, 1] < 1.5] = Tag.DUMMY
-    pairs = kernels.pair_geometry(jnp.asarray(x), idx, jnp.asarray(tag), l0)
+    xj, tag = jnp.asarray(x), jnp.asarray(tag)
     ref = kernels.lattice_reference(2, l0, re)
     centre = 4 * 9 + 4
-    assert float(kernels.number_density(pairs, re)[centre]) == pytest.approx(ref.n0)
+    assert float(kernels.number_density(xj, idx, tag, re, l0)[centre]) == pytest.approx(
+        ref.n0
+    )
     # uniform pressure: dummies push nobody, so a particle beside them has only
     # its partners above in the sum and its gradient points up, away from them
-    g = kernels.pressure_gradient(pairs, jnp.ones(len(x)), re, ref, 2)
+    g = kernels.pressure_gradient(xj, idx, tag, jnp.ones(len(x)), re, ref, l0)
     row2 = 4 * 9 + 2
     assert float(g[row2, 1]) > 0.5
     assert abs(float(g[centre, 1])) < 1e-12  # out of the dummies' reach: balanced
@@ -107,10 +120,15 @@ def test_collision_stops_closing_pair_and_keeps_momentum():
     v = jnp.asarray([[1.0, 0.0], [-1.0, 0.0]])
     idx = jnp.asarray([[1], [0]], jnp.int32)
     tag = jnp.zeros(2, jnp.int8)
-    pairs = kernels.pair_geometry(x, idx, tag, 1.0)
-    dv = kernels.collision_impulse(
-        pairs, v[pairs.j] - v[:, None, :], tag == 0, 0.85, 0.2
-    )
-    v_new = v + dv
+    v_new = v + kernels.collision_impulse(x, idx, tag, v, 0.85, 0.2, 1.0)
     np.testing.assert_allclose(v_new.sum(0), 0.0, atol=1e-15)  # momentum
     np.testing.assert_allclose(v_new[:, 0], [-0.2, 0.2], rtol=1e-12)  # restitution 0.2
+    # a separating pair, or one beyond the distance, is left alone
+    assert np.allclose(kernels.collision_impulse(x, idx, tag, -v, 0.85, 0.2, 1.0), 0)
+    assert np.allclose(
+        kernels.collision_impulse(x * 1.2, idx, tag, v, 0.85, 0.2, 1.0), 0
+    )
+    # against a wall particle the fluid particle takes the whole impulse
+    wall = jnp.asarray([0, 1], jnp.int8)
+    hit = kernels.collision_impulse(x, idx, wall, v.at[1].set(0.0), 0.85, 0.2, 1.0)
+    np.testing.assert_allclose(hit[0, 0], -1.2, rtol=1e-12)

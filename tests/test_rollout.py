@@ -66,7 +66,7 @@ def test_instability_stops_with_message_and_keeps_frames():
         sim.run(on_frames=frames.append, progress=False)
     msg = str(err.value)
     print(msg)
-    assert "run stopped at t =" in msg and "numerics.courant" in msg
+    assert "run stopped at t =" in msg and "try numerics.dt = 0.001" in msg
     kept = np.concatenate([f["step"] for f in frames]) if frames else np.array([0])
     assert np.all(np.concatenate([f["error"] for f in frames]) == 0)
     assert kept[0] == 0  # the first frame was handed over before the error

@@ -7,14 +7,17 @@ Writes front.png beside the run file and prints the RMS error of Z(T).
 from __future__ import annotations
 
 import sys
-import tomllib
 from pathlib import Path
 
 import numpy as np
+import tomllib
 
 from emps_jax import analysis, io
 
-DATA = Path(__file__).resolve().parents[2].parent / "shared/data/martin_moyce_1952_surge_front.csv"
+DATA = (
+    Path(__file__).resolve().parents[2].parent
+    / "shared/data/martin_moyce_1952_surge_front.csv"
+)
 
 
 def main(path: str) -> None:
@@ -36,7 +39,9 @@ def main(path: str) -> None:
     if DATA.exists():
         data = analysis.load_csv(DATA)
         rms0, rms, shift = analysis.rms_with_shift(T, z, data["T"], data["Z"], 0.25)
-        print(f"surge front: RMS |Z - Z_exp| = {rms0:.3f} (no shift), {rms:.3f} (shift {shift:.3f} in T)")
+        print(
+            f"surge front: RMS |Z - Z_exp| = {rms0:.3f} (no shift), {rms:.3f} (shift {shift:.3f} in T)"
+        )
         ax.plot(data["T"], data["Z"], "ko", label="Martin & Moyce 1952")
     ax.plot(T, z, label=f"E-MPS, a/l0 = {a / l0:.0f}")
     ax.set_xlabel("T = t sqrt(2g/a)")
