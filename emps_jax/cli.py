@@ -41,6 +41,10 @@ def _run(args) -> int:
                     f"{args.restart}: its particles do not match its configuration"
                 )
             last = {k: g[k][-1] for k in ("x", "v", "p", "n")}
+            if "bodies" in f:
+                last.update(
+                    {f"body_{k}": f["bodies"][k][-1] for k in ("x", "q", "v", "omega")}
+                )
             step = int(g["step"][-1])
         sim.restore(last, step)
         writer = io.RunWriter.append(args.restart)
@@ -53,6 +57,7 @@ def _run(args) -> int:
             sim.params.dt,
             sim.save_every,
             cfg.numerics.dtype,
+            sim.state.bodies,
         )
     p = sim.params
     counts = ", ".join(f"{v} {k}" for k, v in sim.particles.counts.items())

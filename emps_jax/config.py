@@ -29,10 +29,11 @@ class ConfigError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class Block:
-    """An axis-aligned box [min, max], m."""
+    """An axis-aligned box [min, max], m; ``density`` (kg/m^3) for bodies."""
 
     min: tuple[float, ...]
     max: tuple[float, ...]
+    density: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,10 +46,12 @@ class Scene:
     tank: tuple[float, ...] = (0.8, 0.2)
     fluid: tuple[Block, ...] = ()
     obstacles: tuple[Block, ...] = ()
+    bodies: tuple[Block, ...] = ()  # rigid boxes {min, max, density}
     closed_top: bool = False
     headroom: float = (
-        0.0  # m above the tank top where particles may fly; 0: tank height
+        0.0  # m above the tank top that splashes may reach; 0: tank height
     )
+    hydrostatic_start: bool = True  # start still water compressed by its weight
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,22 +126,33 @@ def builtin_cases() -> dict[str, str]:
     return out
 
 
+BLOCK_KEYS = {
+    "fluid": ("min", "max"),
+    "obstacles": ("min", "max"),
+    "bodies": ("min", "max", "density"),
+}
+
+
 def _coerce(section: str, field: dataclasses.Field, value: Any) -> Any:
     where = f"{section}.{field.name}"
     default = field.default
-    if field.name in ("fluid", "obstacles"):
+    if field.name in BLOCK_KEYS:
+        keys = BLOCK_KEYS[field.name]
         if not isinstance(value, list):
-            raise ConfigError(f"{where} must be a list of {{min = [...], max = [...]}}")
+            raise ConfigError(
+                f"{where} must be a list of tables with keys {', '.join(keys)}"
+            )
         blocks = []
         for k, item in enumerate(value):
-            if not isinstance(item, dict) or set(item) != {"min", "max"}:
+            if not isinstance(item, dict) or set(item) != set(keys):
                 raise ConfigError(
-                    f"{where}[{k}] must have exactly the keys min and max, got {item!r}"
+                    f"{where}[{k}] must have exactly the keys {', '.join(keys)}, got {item!r}"
                 )
             blocks.append(
                 Block(
                     tuple(float(v) for v in item["min"]),
                     tuple(float(v) for v in item["max"]),
+                    float(item.get("density", 0.0)),
                 )
             )
         return tuple(blocks)
@@ -199,10 +213,10 @@ def to_dict(cfg: Config) -> dict:
         out[section] = {
             k: (list(v) if isinstance(v, tuple) else v) for k, v in values.items()
         }
-    for key in ("fluid", "obstacles"):
-        out["scene"][key] = [
-            {"min": list(b["min"]), "max": list(b["max"])} for b in out["scene"][key]
-        ]
+    for key, names in BLOCK_KEYS.items():
+        out["scene"][key] = [{n: b[n] for n in names} for b in out["scene"][key]]
+        for b in out["scene"][key]:
+            b["min"], b["max"] = list(b["min"]), list(b["max"])
     return out
 
 
@@ -274,7 +288,7 @@ def validate(cfg: Config) -> None:
         raise ConfigError(
             "scene.fluid is empty: give at least one {min = [...], max = [...]} block"
         )
-    for key in ("fluid", "obstacles"):
+    for key in BLOCK_KEYS:
         for k, b in enumerate(getattr(s, key)):
             if len(b.min) != s.dim or len(b.max) != s.dim:
                 raise ConfigError(
@@ -285,6 +299,11 @@ def validate(cfg: Config) -> None:
                     raise ConfigError(
                         f"scene.{key}[{k}] has max[{a}] = {b.max[a]} <= min[{a}] = {b.min[a]} (negative size)"
                     )
+    for k, b in enumerate(s.bodies):
+        if not b.density > 0:
+            raise ConfigError(
+                f"scene.bodies[{k}].density must be positive, got {b.density}"
+            )
     eps = 1e-9
     for k, b in enumerate(s.fluid):
         for a in range(s.dim):

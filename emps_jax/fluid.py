@@ -15,13 +15,14 @@ import dataclasses
 import math
 from collections.abc import Callable
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import kernels
+from . import kernels, rigid
 from .config import Config, ConfigError
 from .neighbours import NeighborList, Neighbours
-from .state import Error, Particles, State, Tag
+from .state import BodyParticles, Error, Particles, State, Tag
 
 
 @dataclasses.dataclass(frozen=True)
@@ -130,7 +131,7 @@ def density_and_pressure(x, idx, tag, params: FluidParams):
     """Number density n (9) and pressure P (8) of fluid and wall particles;
     dummies and padding get P = 0. Returns (n, p), each (N,)."""
     n = kernels.number_density(x, idx, tag, params.re_density, params.l0)
-    has_pressure = (tag == Tag.FLUID) | (tag == Tag.WALL)
+    has_pressure = (tag == Tag.FLUID) | (tag == Tag.WALL) | (tag == Tag.RIGID)
     return n, pressure(n, params.ref_density.n0, params.rho0, params.c, has_pressure)
 
 
@@ -153,6 +154,8 @@ def make_step(params: FluidParams, neighbours: Neighbours) -> StepFn:
         tag, x, v = pt.tag, pt.x, pt.v
         dtype = x.dtype
         fluid = tag == Tag.FLUID
+        moving = fluid | (tag == Tag.RIGID)  # bodies move as fluid first (13)
+        members = state.members
 
         # 1-2. collision guard and predictor at r^k, in one pass over the pairs.
         ref0 = nbr.reference_position
@@ -174,7 +177,7 @@ def make_step(params: FluidParams, neighbours: Neighbours) -> StepFn:
         lap_scale = 2.0 * dim / (params.ref_laplacian.lambda0 * params.ref_laplacian.n0)
         accel = jnp.asarray(params.gravity, dtype) + params.nu * lap_scale * lap
         v = v + hit if params.collision_distance > 0 else v
-        v_star = jnp.where(fluid[:, None], v + dt * accel, 0.0)
+        v_star = jnp.where(moving[:, None], v + dt * accel, 0.0)
         x_star = x + dt * v_star
 
         # 3. number density (9) and pressure (8) at r*.
@@ -188,15 +191,29 @@ def make_step(params: FluidParams, neighbours: Neighbours) -> StepFn:
         grad_p = kernels.pressure_gradient(
             x_star, nbr.idx, tag, p, params.re_gradient, params.ref_gradient, safe_r
         )
-        rho = (
-            params.rho0 * jnp.maximum(n / n0, 1.0)
-            if params.local_density
-            else params.rho0
-        )
-        rho = rho[:, None] if params.local_density else rho
-        dv = jnp.where(fluid[:, None], -dt * grad_p / rho, 0.0)
+        if params.local_density:
+            inv_rho = 1.0 / (params.rho0 * jnp.maximum(n / n0, 1.0))
+        else:
+            inv_rho = jnp.full(n.shape, 1.0 / params.rho0, dtype)
+        # a body particle receives the fluid's push -<grad P> l0^d whatever its density
+        inv_rho = inv_rho.at[members.index].set(members.inv_rho.astype(dtype))
+        dv = jnp.where(moving[:, None], -dt * grad_p * inv_rho[:, None], 0.0)
         v_new = v_star + dv
         x_new = x_star + dt * dv
+
+        # 5. rigid bodies: momentum of their particles -> body motion (13)-(15).
+        bodies, force, torque, xb, vb = rigid.project(
+            state.bodies,
+            members.body,
+            members.mass,
+            members.offset,
+            _pad3(pt.v[members.index]),
+            _pad3(v_new[members.index]),
+            dt,
+            planar=dim == 2,
+        )
+        x_new = x_new.at[members.index].set(xb[:, :dim].astype(dtype))
+        v_new = v_new.at[members.index].set(vb[:, :dim].astype(dtype))
 
         new = dataclasses.replace(pt, x=x_new, v=v_new, p=p, n=n)
         error = jnp.asarray(detect_errors(new, params), jnp.int32)
@@ -208,11 +225,20 @@ def make_step(params: FluidParams, neighbours: Neighbours) -> StepFn:
                 error=state.error | error,
                 error_step=jnp.where(first, state.step + 1, state.error_step),
                 rebuilds=state.rebuilds + rebuilt,
+                bodies=bodies,
+                members=members,
+                force=force,
+                torque=torque,
             ),
             nbr,
         )
 
     return step
+
+
+def _pad3(a):
+    """(M, d) -> (M, 3) with zero z in 2D."""
+    return jnp.pad(a, ((0, 0), (0, 3 - a.shape[1])))
 
 
 def detect_errors(pt: Particles, params: FluidParams):
@@ -235,9 +261,44 @@ def detect_errors(pt: Particles, params: FluidParams):
     )
 
 
-def initial_state(x: np.ndarray, tag: np.ndarray, dtype) -> State:
-    """Particles at rest at x (N, d) with tags (N,)."""
-    n = x.shape[0]
+def initial_state(sp, densities: tuple[float, ...], l0: float, dtype) -> State:
+    """Particles at rest as built by ``scene.build`` (sp), with rigid bodies of
+    the given densities (kg/m^3, one per body) made from their particles."""
+    x, tag = sp.x, sp.tag
+    n, dim = x.shape
+    index = np.nonzero(sp.body >= 0)[0].astype(np.int32)
+    body = sp.body[index]
+    rho = np.asarray(densities, float)[body] if len(index) else np.zeros(0)
+    mass = rho * l0**dim
+    nb = len(densities)
+    com = np.zeros((nb, 3))
+    inertia = np.zeros((nb, 3, 3))
+    offset = np.zeros((len(index), 3))
+    total = np.zeros(nb)
+    for k in range(nb):
+        mine = body == k
+        total[k], com[k], inertia[k] = rigid.mass_properties(
+            x[index[mine]], mass[mine], l0, dim
+        )
+        offset[mine, :dim] = x[index[mine]] - com[k, :dim]
+    if dim == 2:  # a 2D body rotates about z only
+        inertia[:, 2, :2] = inertia[:, :2, 2] = 0.0
+    f64 = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+    bodies = rigid.Bodies(
+        x=jnp.asarray(com, f64),
+        q=jnp.tile(jnp.asarray([1.0, 0.0, 0.0, 0.0], f64), (nb, 1)),
+        v=jnp.zeros((nb, 3), f64),
+        omega=jnp.zeros((nb, 3), f64),
+        mass=jnp.asarray(total, f64),
+        inertia=jnp.asarray(inertia, f64),
+    )
+    members = BodyParticles(
+        index=jnp.asarray(index),
+        body=jnp.asarray(body, jnp.int32),
+        offset=jnp.asarray(offset, f64),
+        mass=jnp.asarray(mass, f64),
+        inv_rho=jnp.asarray(1.0 / rho if len(rho) else rho, f64),
+    )
     return State(
         particles=Particles(
             x=jnp.asarray(x, dtype),
@@ -250,4 +311,8 @@ def initial_state(x: np.ndarray, tag: np.ndarray, dtype) -> State:
         error=jnp.zeros((), jnp.int32),
         error_step=jnp.full((), -1, jnp.int32),
         rebuilds=jnp.zeros((), jnp.int32),
+        bodies=bodies,
+        members=members,
+        force=jnp.zeros((nb, 3), f64),
+        torque=jnp.zeros((nb, 3), f64),
     )

@@ -7,6 +7,10 @@ Layout (README "Run file"):
     frames/t         (F,) s          frames/step  (F,) int
     frames/x         (F, N, d) m     frames/v     (F, N, d) m/s
     frames/p         (F, N) Pa       frames/n     (F, N) number density
+    bodies/x         (F, B, 3) m centre of mass      bodies/q (F, B, 4) (w, x, y, z)
+    bodies/v, omega  (F, B, 3)       bodies/force, torque (F, B, 3) eqs. (13), (14)
+    bodies/mass (B,) kg, bodies/inertia (B, 3, 3) body frame, bodies/density (B,)
+    (bodies/* only where the scene has bodies; 2D runs keep z components zero)
 Frames are appended and flushed after every chunk, so a killed run leaves a
 readable file with every frame written until then.
 """
@@ -23,6 +27,7 @@ from .config import Config, to_toml
 from .state import TAG_NAMES
 
 FRAME_FIELDS = ("x", "v", "p", "n")
+BODY_FIELDS = ("x", "q", "v", "omega", "force", "torque")
 
 
 class RunFileError(ValueError):
@@ -39,8 +44,16 @@ class RunWriter:
 
     @classmethod
     def create(
-        cls, path, cfg: Config, tag: np.ndarray, dt: float, save_every: int, dtype
+        cls,
+        path,
+        cfg: Config,
+        tag: np.ndarray,
+        dt: float,
+        save_every: int,
+        dtype,
+        bodies=None,
     ) -> RunWriter:
+        """``bodies``: the initial ``rigid.Bodies`` (mass and inertia are saved)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         f = h5py.File(path, "w")
@@ -67,6 +80,17 @@ class RunWriter:
                 dtype=dtype,
                 chunks=(1, *shape),
             )
+        nb = len(cfg.scene.bodies)
+        if nb:
+            b = f.create_group("bodies")
+            for name in BODY_FIELDS:
+                shape = (nb, 4 if name == "q" else 3)
+                b.create_dataset(
+                    name, shape=(0, *shape), maxshape=(None, *shape), dtype="f8"
+                )
+            b["mass"] = np.asarray(bodies.mass)
+            b["inertia"] = np.asarray(bodies.inertia)
+            b["density"] = np.array([blk.density for blk in cfg.scene.bodies])
         f.flush()
         return cls(f, dt)
 
@@ -86,6 +110,11 @@ class RunWriter:
         g["t"][f0:] = np.asarray(frames["step"], float) * self.dt
         for name in FRAME_FIELDS:
             g[name][f0:] = frames[name]
+        if "bodies" in self.f:
+            b = self.f["bodies"]
+            for name in BODY_FIELDS:
+                b[name].resize(f0 + k, axis=0)
+                b[name][f0:] = frames[f"body_{name}"]
         self.f.flush()
 
     def close(self) -> None:

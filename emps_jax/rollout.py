@@ -56,6 +56,8 @@ class Simulation:
         params = fluid.make_params(
             cfg, sp.domain_lo, sp.domain_hi, sp.fluid_height, cfg.time.save_dt
         )
+        if cfg.scene.hydrostatic_start:
+            sp = scene.hydrostatic_start(sp, cfg, params.c)
         cutoff = max(params.re_density, params.re_gradient, params.re_laplacian)
         neighbours = Neighbours(
             cutoff=cutoff,
@@ -66,19 +68,34 @@ class Simulation:
         )
         save_every = round(cfg.time.save_dt / params.dt)
         n_frames = round(cfg.time.t_end / cfg.time.save_dt)
-        state = fluid.initial_state(sp.x, sp.tag, jnp.dtype(cfg.numerics.dtype))
+        densities = tuple(b.density for b in cfg.scene.bodies)
+        state = fluid.initial_state(
+            sp, densities, cfg.numerics.l0, jnp.dtype(cfg.numerics.dtype)
+        )
         return cls(cfg, sp, params, neighbours, save_every, n_frames, state)
 
     def restore(self, frame: dict, step: int) -> None:
-        """Continue from a saved frame (x, v, p, n arrays) taken at ``step``."""
+        """Continue from a saved frame (x, v, p, n arrays, and body_x, body_q,
+        body_v, body_omega where there are bodies) taken at ``step``."""
         dtype = self.state.particles.x.dtype
         pt = dataclasses.replace(
             self.state.particles,
             **{k: jnp.asarray(frame[k], dtype) for k in ("x", "v", "p", "n")},
         )
-        self.state = dataclasses.replace(
+        state = dataclasses.replace(
             self.state, particles=pt, step=jnp.asarray(step, jnp.int32)
         )
+        if "body_x" in frame:
+            b = state.bodies
+            b = dataclasses.replace(
+                b,
+                **{
+                    k: jnp.asarray(frame[f"body_{k}"], b.x.dtype)
+                    for k in ("x", "q", "v", "omega")
+                },
+            )
+            state = dataclasses.replace(state, bodies=b)
+        self.state = state
         self.nbr = None
 
     @property
@@ -253,6 +270,9 @@ def _frame(s: State, lead: int | None = None) -> dict:
     pt = s.particles
     out = {"x": pt.x, "v": pt.v, "p": pt.p, "n": pt.n, "step": s.step}
     out.update(error=s.error, error_step=s.error_step)
+    b = s.bodies
+    out.update(body_x=b.x, body_q=b.q, body_v=b.v, body_omega=b.omega)
+    out.update(body_force=s.force, body_torque=s.torque)
     if lead is not None:
         out = {k: jnp.broadcast_to(v, (lead, *jnp.shape(v))) for k, v in out.items()}
     return out

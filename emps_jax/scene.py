@@ -11,6 +11,7 @@ deeper ones are dropped because no fluid or wall particle can reach them.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 
 import numpy as np
@@ -24,13 +25,15 @@ from .state import Tag
 class SceneParticles:
     """x: (N, d) m; tag: (N,) int8; domain_lo, domain_hi: (d,) m, the box that
     particles must stay in; fluid_height: m, the tallest fluid column above
-    the floor (for u_max)."""
+    the floor (for u_max); body: (N,) int32, the rigid body of each particle
+    (-1 for none), in the order of ``scene.bodies``."""
 
     x: np.ndarray
     tag: np.ndarray
     domain_lo: np.ndarray
     domain_hi: np.ndarray
     fluid_height: float
+    body: np.ndarray
 
     @property
     def counts(self) -> dict[str, int]:
@@ -39,6 +42,48 @@ class SceneParticles:
             for t in Tag
             if np.any(self.tag == t)
         }
+
+
+def uniaxial_stiffness(dim: int, re_cells: float) -> float:
+    """kappa = d(n/n0)/d(strain) for a lattice squeezed along the vertical axis:
+    kappa = -(1/n0) sum_j w'(r) r_z^2 / r, with w of eq. (5), in lattice units."""
+    reach = math.ceil(re_cells)
+    n0 = s = 0.0
+    for offset in itertools.product(range(-reach, reach + 1), repeat=dim):
+        r = math.sqrt(sum(k * k for k in offset))
+        if r == 0 or r >= re_cells:
+            continue
+        n0 += re_cells / r + r / re_cells - 2.0
+        s += (-re_cells / r**2 + 1.0 / re_cells) * offset[-1] ** 2 / r
+    return -s / n0
+
+
+def hydrostatic_start(sp: SceneParticles, cfg: Config, c: float) -> SceneParticles:
+    """Squeeze each fluid block vertically so that its number density already
+    carries the hydrostatic pressure: P = c^2 rho0 (n/n0 - 1) = rho0 g (top - z),
+    i.e. a local vertical strain g (top - z) / (c^2 kappa). The block's floor
+    stays put and its top sinks by the integral of that strain (a fraction
+    g H / (2 c^2 kappa) of its height, about 1e-3 at Ma = 0.2)."""
+    g = cfg.physics.g
+    kappa = uniaxial_stiffness(cfg.scene.dim, cfg.numerics.re_density)
+    x = sp.x.copy()
+    fluid = sp.tag == Tag.FLUID
+    for b in cfg.scene.fluid:
+        inside = fluid & np.all(
+            (x > np.asarray(b.min)) & (x < np.asarray(b.max)), axis=1
+        )
+        z0, top = b.min[-1], b.max[-1]
+        z = sp.x[inside, -1]
+        squeeze = g / (c * c * kappa)
+        x[inside, -1] = z - squeeze * (top * (z - z0) - 0.5 * (z * z - z0 * z0))
+    return dataclasses.replace(sp, x=x)
+
+
+def _inside(centres: np.ndarray, b) -> np.ndarray:
+    """Which lattice centres (..., d) lie strictly inside the box b."""
+    return np.all(
+        (centres > np.asarray(b.min)) & (centres < np.asarray(b.max)), axis=-1
+    )
 
 
 def _cells(size: float, l0: float, where: str) -> int:
@@ -75,10 +120,7 @@ def build(cfg: Config) -> SceneParticles:
         inside &= (c > 0) & (c < inner[a] * l0)
     solid = ~inside
     for b in s.obstacles:
-        box = np.ones(shape, bool)
-        for a in range(dim):
-            box &= (centres[..., a] > b.min[a]) & (centres[..., a] < b.max[a])
-        solid |= box
+        solid |= _inside(centres, b)
 
     # Depth below the nearest open cell. Outside the grid is solid, except
     # above an open top, where fluid may go.
@@ -96,20 +138,31 @@ def build(cfg: Config) -> SceneParticles:
 
     fluid = np.zeros(shape, bool)
     for b in s.fluid:
-        box = np.ones(shape, bool)
-        for a in range(dim):
-            box &= (centres[..., a] > b.min[a]) & (centres[..., a] < b.max[a])
-        fluid |= box
+        fluid |= _inside(centres, b)
     fluid &= ~solid
+    body = np.full(shape, -1, np.int32)
+    for k, b in enumerate(s.bodies):
+        body[_inside(centres, b) & ~solid & (body < 0)] = k
+    for k in range(len(s.bodies)):
+        if not (body == k).any():
+            raise ConfigError(
+                f"scene.bodies[{k}] holds no particle at this l0: enlarge it or lower l0"
+            )
+    fluid &= body < 0
     if not fluid.any():
         raise ConfigError(
             "scene.fluid holds no particle at this l0: enlarge the blocks or lower l0"
         )
 
-    x = np.concatenate([centres[fluid], centres[wall], centres[dummy]])
+    rigid = body >= 0
+    x = np.concatenate([centres[fluid], centres[rigid], centres[wall], centres[dummy]])
+    ids = np.concatenate(
+        [np.full(fluid.sum(), -1), body[rigid], np.full(wall.sum() + dummy.sum(), -1)]
+    ).astype(np.int32)
     tag = np.concatenate(
         [
             np.full(fluid.sum(), Tag.FLUID, np.int8),
+            np.full(rigid.sum(), Tag.RIGID, np.int8),
             np.full(wall.sum(), Tag.WALL, np.int8),
             np.full(dummy.sum(), Tag.DUMMY, np.int8),
         ]
@@ -119,4 +172,4 @@ def build(cfg: Config) -> SceneParticles:
     headroom = s.headroom if s.headroom > 0 else s.tank[-1]
     domain_hi[-1] = max(domain_hi[-1], inner[-1] * l0 + headroom)
     height = max(b.max[-1] for b in s.fluid)
-    return SceneParticles(x, tag, domain_lo, domain_hi, float(height))
+    return SceneParticles(x, tag, domain_lo, domain_hi, float(height), ids)

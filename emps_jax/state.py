@@ -11,6 +11,8 @@ import enum
 import jax
 from jax import Array
 
+from .rigid import Bodies
+
 
 class Tag(enum.IntEnum):
     """What a particle is. Stored as int8 in ``Particles.tag``."""
@@ -53,6 +55,24 @@ class Particles:
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
+class BodyParticles:
+    """Which particles make up the rigid bodies (constant during a run).
+
+    index: (M,) int32 rows of ``Particles``.  body: (M,) int32 body of each.
+    offset: (M, 3) body-frame position relative to the body's centre of mass, m.
+    mass: (M,) kg, rho_body l0^d.  inv_rho: (M,) 1 / rho_body, m^3/kg, which
+    turns the fluid's push -<grad P> into an acceleration (method.md section 3).
+    """
+
+    index: Array
+    body: Array
+    offset: Array
+    mass: Array
+    inv_rho: Array
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
 class State:
     """Everything that changes from step to step.
 
@@ -60,6 +80,8 @@ class State:
     error: () int32 ``Error`` flags, OR-ed over the steps.
     error_step: () int32 first step at which an error was raised (-1: none).
     rebuilds: () int32 neighbour-list rebuilds so far (diagnostic).
+    bodies: the B rigid bodies (B may be 0).  members: their particles.
+    force, torque: (B, 3) F and N of eqs. (13), (14) in the last step, N, N m.
     """
 
     particles: Particles
@@ -67,3 +89,7 @@ class State:
     error: Array
     error_step: Array
     rebuilds: Array
+    bodies: Bodies
+    members: BodyParticles
+    force: Array
+    torque: Array

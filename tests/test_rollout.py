@@ -95,3 +95,39 @@ def test_restore_continues_exactly():
     )
     rest = collect(part)
     np.testing.assert_allclose(rest["x"][-1], out["x"][-1], rtol=0, atol=1e-10)
+
+
+def test_body_without_fluid_falls_freely():
+    # a box in air, far from the only fluid (a small block in a corner)
+    sim = Simulation.from_config(
+        config.from_dict(
+            {
+                "scene": {
+                    "tank": [0.3, 0.3],
+                    "fluid": [{"min": [0, 0], "max": [0.03, 0.03]}],
+                    "bodies": [
+                        {"min": [0.15, 0.2], "max": [0.2, 0.23], "density": 700.0}
+                    ],
+                },
+                "numerics": {"l0": 0.005},
+                "time": {"t_end": 0.1, "save_dt": 0.02, "frames_per_chunk": 5},
+            }
+        )
+    )
+    frames = collect(sim)
+    t = frames["step"] * sim.params.dt
+    z = frames["body_x"][:, 0, 1]
+    np.testing.assert_allclose(z - z[0], -0.5 * 9.81 * t**2, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(frames["body_v"][:, 0, 1], -9.81 * t, atol=1e-12)
+    np.testing.assert_allclose(
+        frames["body_q"][:, 0], [[1, 0, 0, 0]] * len(t), atol=1e-14
+    )
+    body = sim.particles.body >= 0
+    np.testing.assert_allclose(
+        frames["x"][-1][body, 1] - frames["x"][0][body, 1],
+        -0.5 * 9.81 * t[-1] ** 2,
+        atol=1e-12,
+    )
+    # the force of (13) is the weight
+    mass = float(sim.state.bodies.mass[0])
+    np.testing.assert_allclose(frames["body_force"][-1, 0, 1], -mass * 9.81, rtol=1e-12)

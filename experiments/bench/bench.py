@@ -1,10 +1,17 @@
-"""Throughput of the E-MPS step in a real dam-break run, neighbour rebuilds
-included: particle-steps per second and peak memory.
+"""Throughput of the E-MPS step in dam-break runs, neighbour rebuilds included:
+particle-steps per second and peak memory.
 
-Each case runs in its own process (so that peak RSS is its own): the dam break
-from rest, frames every 50 steps (the list is rebuilt at every frame, and
-whenever a particle moved more than skin/2). The first chunk (compilation) is
-timed apart; the rate is over the chunks after it. Particle-steps count every
+Each case runs in its own process (so that peak RSS is its own). Two kinds:
+
+* ``real``: the whole collapse, from rest to T = t sqrt(2g/a) = 2 (front near
+  x = 2.6 a), with every rebuild it needs; frames every 0.005 s.
+* ``window``: a fixed number of steps from rest, frames every 50 steps. Little
+  moves yet, so motion triggers almost no rebuild; the table adds the measured
+  cost of one rebuild at the rate seen in the real run (steps per rebuild do
+  not depend on resolution, since both dt and the skin scale with l0) and
+  prints that projection beside the measured rate.
+
+The first chunk (compilation) is timed apart. Particle-steps count every
 particle in the step (fluid, wall and dummy), as the peers' figures do.
 
     python experiments/bench/bench.py [--quick]
@@ -23,11 +30,26 @@ from pathlib import Path
 
 HERE = Path(__file__).parent
 A = 0.05715
-CASES = [  # name, case, a/l0, steps timed
-    ("2d_24k", "dam_break_2d", 100, 600),
+CASES = [  # name, case, a/l0, steps timed (0: real run to T = 2)
+    ("2d_24k", "dam_break_2d", 100, 0),
     ("2d_90k", "dam_break_2d", 200, 400),
     ("3d_100k", "dam_break_3d", 23, 100),
 ]
+
+
+def rebuild_ms(sim) -> float:
+    """Wall time of one forced neighbour-list rebuild, ms (best of 3)."""
+    import jax
+
+    rebuild = jax.jit(sim.neighbours.rebuild)
+    x, nbr = sim.state.particles.x, sim.nbr
+    jax.block_until_ready(rebuild(x, nbr))
+    best = 1e9
+    for _ in range(3):
+        t0 = time.perf_counter()
+        jax.block_until_ready(rebuild(x, nbr))
+        best = min(best, time.perf_counter() - t0)
+    return 1e3 * best
 
 
 def one(case: str, a_over_l0: int, steps: int, dtype: str) -> dict:
@@ -52,16 +74,20 @@ def one(case: str, a_over_l0: int, steps: int, dtype: str) -> dict:
     ] + ([block] if block else [])
     cfg = config.load(case, overrides)
     probe = Simulation.from_config(cfg)
-    save_dt = 50 * probe.params.dt
+    save_dt = 50 * probe.params.dt if steps else 0.005
     cfg = config.load(case, overrides + [f"time.save_dt={save_dt}"])
     sim = Simulation.from_config(cfg)
     per_chunk = 2 * sim.save_every
-    sim.n_frames = 2  # warm-up chunk: compile and the first 100 steps
+    sim.n_frames = 2  # warm-up chunk: compile and the first frames
     t0 = time.perf_counter()
     sim.run(progress=False)
     compile_s = time.perf_counter() - t0
     r0 = int(sim.state.rebuilds)
-    sim.n_frames = 2 + 2 * max(1, steps // per_chunk)
+    if steps:
+        sim.n_frames = 2 + 2 * max(1, steps // per_chunk)
+    else:
+        t_end = 2.0 / (2 * cfg.physics.g / A) ** 0.5
+        sim.n_frames = 2 * round(t_end / save_dt / 2)
     stats = sim.run(progress=False)
     return {
         "case": case,
@@ -75,7 +101,10 @@ def one(case: str, a_over_l0: int, steps: int, dtype: str) -> dict:
         "first_chunk_s": round(compile_s, 1),
         "particle_steps_per_s": round(stats["particle_steps_per_s"]),
         "ms_per_step": round(1e3 * stats["wall_s"] / stats["steps"], 2),
+        "kind": "window" if steps else "real",
         "rebuilds": int(sim.state.rebuilds) - r0,
+        "forced_rebuilds": stats["steps"] // sim.save_every,
+        "rebuild_ms": round(rebuild_ms(sim), 1),
         "neighbour_capacity": stats["neighbour_capacity"],
         "peak_rss_mib": round(
             resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -96,7 +125,7 @@ def main():
         print(json.dumps(one(c, int(res), int(steps), dtype)))
         return
     rows = []
-    cases = CASES[:1] if args.quick else CASES
+    cases = [(n, c, r, 600) for n, c, r, _ in CASES[:1]] if args.quick else CASES
     for name, case, res, steps in cases:
         for dtype in ("float32",) if args.quick else ("float32", "float64"):
             out = subprocess.run(
@@ -111,25 +140,49 @@ def main():
             row["name"] = name
             rows.append(row)
             print(
-                f"{name:8s} {dtype:8s} N = {row['particles']:7d}  {row['particle_steps_per_s'] / 1e6:6.2f} M "
-                f"particle-steps/s  {row['ms_per_step']:7.1f} ms/step  {row['rebuilds']:3d} rebuilds in "
-                f"{row['steps']} steps  peak {row['peak_rss_mib']} MiB",
+                f"{name:8s} {dtype:8s} {row['kind']:6s} N = {row['particles']:7d}  "
+                f"{row['particle_steps_per_s'] / 1e6:6.2f} M particle-steps/s  {row['ms_per_step']:7.1f} ms/step  "
+                f"{row['rebuilds']} + {row['forced_rebuilds']} rebuilds in {row['steps']} steps "
+                f"({row['rebuild_ms']} ms each)  peak {row['peak_rss_mib']} MiB",
                 flush=True,
             )
+    real = [r for r in rows if r["kind"] == "real"]
+    interval = {
+        r["dtype"]: r["steps"] / max(1, r["rebuilds"] + r["forced_rebuilds"])
+        for r in real
+    }
+    for r in rows:
+        if r["kind"] == "window" and r["dtype"] in interval:
+            # replace the window's forced rebuilds by the real run's rebuild rate
+            ms = r["ms_per_step"] - r["rebuild_ms"] * r["forced_rebuilds"] / r["steps"]
+            ms += r["rebuild_ms"] / interval[r["dtype"]]
+            r["steps_per_rebuild_real"] = round(interval[r["dtype"]], 1)
+            r["projected_ms_per_step"] = round(ms, 2)
+            r["projected_particle_steps_per_s"] = round(r["particles"] / ms * 1e3)
     meta = {
         "machine": platform.processor() or platform.machine(),
         "python": platform.python_version(),
     }
     Path(args.out).write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     lines = [
-        "| case | dtype | particles | M particle-steps/s | ms/step | rebuilds / steps | peak RSS MiB |",
-        "|---|---|---|---|---|---|---|",
+        "| case | dtype | run | particles | M particle-steps/s measured | ms/step "
+        "| rebuilds (motion + frame) / steps | ms per rebuild "
+        "| M particle-steps/s at the real-run rebuild rate | peak RSS MiB |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    lines += [
-        f"| {r['name']} | {r['dtype']} | {r['particles']} | {r['particle_steps_per_s'] / 1e6:.2f} | "
-        f"{r['ms_per_step']} | {r['rebuilds']} / {r['steps']} | {r['peak_rss_mib']} |"
-        for r in rows
-    ]
+    for r in rows:
+        proj = r.get("projected_particle_steps_per_s")
+        proj = (
+            f"{proj / 1e6:.2f}"
+            if proj
+            else ("(measured)" if r["kind"] == "real" else "-")
+        )
+        lines.append(
+            f"| {r['name']} | {r['dtype']} | {r['kind']} | {r['particles']} "
+            f"| {r['particle_steps_per_s'] / 1e6:.2f} | {r['ms_per_step']} "
+            f"| {r['rebuilds']} + {r['forced_rebuilds']} / {r['steps']} | {r['rebuild_ms']} "
+            f"| {proj} | {r['peak_rss_mib']} |"
+        )
     Path(args.out).with_suffix(".md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

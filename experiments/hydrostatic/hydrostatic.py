@@ -65,6 +65,9 @@ def run(overrides=()):
         "p_floor_expected": expected,
         "p_floor_error": float(p_bottom[settled].mean() / expected - 1),
         "p_bottom_row_error": float(p_row / (rho0 * g * (height - 0.5 * l0)) - 1),
+        "p_bottom_row_error_t0": float(
+            rows[0, 0] / (rho0 * g * (height - 0.5 * l0)) - 1
+        ),
         "p_wall_layer_error": float(p_wall / (rho0 * g * (height + 0.5 * l0)) - 1),
         "max_speed_all": float(speed.max()),
         "max_speed_settled": float(speed[settled].max()),

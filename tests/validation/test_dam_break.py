@@ -26,20 +26,11 @@ def front_errors(res, shared_data):
     return analysis.rms_with_shift(T, Z, data["T"], data["Z"], 0.25)
 
 
-def test_coarse_dam_break_front_against_martin_moyce(shared_data):
-    rms0, rms, shift = front_errors(20, shared_data)
+@pytest.mark.parametrize("res", [20, pytest.param(40, marks=pytest.mark.slow)])
+def test_dam_break_front_against_martin_moyce(res, shared_data):
+    rms0, rms, shift = front_errors(res, shared_data)
     print(
-        f"a/l0 = 20: RMS |Z - Z_exp| = {rms0:.3f} unshifted, {rms:.3f} with shift {shift:.3f}"
-    )
-    assert rms0 <= 0.35
-    assert rms <= 0.12 and shift <= 0.25
-
-
-@pytest.mark.slow
-def test_dam_break_front_a_over_l0_40(shared_data):
-    rms0, rms, shift = front_errors(40, shared_data)
-    print(
-        f"a/l0 = 40: RMS |Z - Z_exp| = {rms0:.3f} unshifted, {rms:.3f} with shift {shift:.3f}"
+        f"a/l0 = {res}: RMS |Z - Z_exp| = {rms0:.3f} unshifted, {rms:.3f} with shift {shift:.3f}"
     )
     assert rms0 <= 0.35
     assert rms <= 0.12 and shift <= 0.25

@@ -1,0 +1,106 @@
+"""Floating box (floating_box_2d): equilibrium draft against Archimedes and the
+heave period against the one expected from waterplane stiffness and mass.
+
+Draft = mean free-surface height away from the box (the top fluid particles
+more than one box width from it, plus l0/2) minus the box's bottom face (centre
+of mass - h/2), averaged over the last quarter of the run. Archimedes: draft =
+(rho_body / rho0) h. Heave period: twice the mean spacing of the zero crossings
+of z_com minus its final mean; expected 2 pi sqrt(m / k) with m = rho_body B h
+and k = rho0 g B per unit length (added mass neglected).
+
+    python experiments/floating_box/floating_box.py [--set numerics.l0=0.002 ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from emps_jax import config
+from emps_jax.rollout import Simulation
+from emps_jax.state import Tag
+
+HERE = Path(__file__).parent
+
+
+def run(overrides=()):
+    cfg = config.load("floating_box_2d", list(overrides))
+    sim = Simulation.from_config(cfg)
+    frames = []
+    stats = sim.run(on_frames=frames.append, progress=False)
+    blk = cfg.scene.bodies[0]
+    width, height = blk.max[0] - blk.min[0], blk.max[-1] - blk.min[-1]
+    rho_ratio = blk.density / cfg.physics.rho0
+    t = np.concatenate([f["step"] for f in frames]) * sim.params.dt
+    z = np.concatenate([f["body_x"] for f in frames])[:, 0, 1]
+    x = np.concatenate([f["x"] for f in frames])
+    fl = sim.particles.tag == Tag.FLUID
+    l0 = cfg.numerics.l0
+    centre = 0.5 * (blk.min[0] + blk.max[0])
+    surface = []
+    for xk in x:
+        far = (
+            fl
+            & (np.abs(xk[:, 0] - centre) > width)
+            & (np.abs(xk[:, 0] - centre) < 2.5 * width)
+        )
+        top = xk[far, 1].max()
+        surface.append(xk[far & (xk[:, 1] > top - 1.5 * l0), 1].mean() + 0.5 * l0)
+    surface = np.asarray(surface)
+    late = t >= 0.75 * t[-1]
+    draft = float(np.mean(surface[late] - (z[late] - 0.5 * height)))
+    expected = rho_ratio * height
+    dz = z - z[late].mean()
+    crossings = t[1:][np.sign(dz[1:]) != np.sign(dz[:-1])]
+    period = (
+        float(2 * np.mean(np.diff(crossings))) if len(crossings) > 2 else float("nan")
+    )
+    period_expected = 2 * math.pi * math.sqrt(rho_ratio * height / cfg.physics.g)
+    return {
+        "l0": l0,
+        "particles": sim.n_particles,
+        "box_over_l0": round(height / l0),
+        "draft": draft,
+        "draft_archimedes": expected,
+        "draft_error": draft / expected - 1,
+        "heave_period": period,
+        "heave_period_expected_no_added_mass": period_expected,
+        "wall_s": stats["wall_s"],
+        "_t": t,
+        "_z": z,
+        "_surface": surface,
+        "_height": height,
+    }
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--set", action="append", default=[])
+    args = ap.parse_args()
+    r = run(args.set)
+    public = {k: v for k, v in r.items() if not k.startswith("_")}
+    print(json.dumps(public, indent=1))
+    (HERE / "results.json").write_text(json.dumps(public, indent=1))
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.5), dpi=110)
+    ax.plot(
+        r["_t"], r["_surface"] - (r["_z"] - 0.5 * r["_height"]), label="draft, E-MPS"
+    )
+    ax.axhline(r["draft_archimedes"], color="k", ls="--", label="Archimedes")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("draft (m)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(HERE / "floating_box.png")
+
+
+if __name__ == "__main__":
+    main()
