@@ -217,6 +217,15 @@ class Simulation:
             "neighbour_capacity": int(self.nbr.idx.shape[1]),
         }
 
+    def run_to_arrays(self, progress: bool = False) -> tuple[Frame, dict]:
+        """Run to t_end keeping every frame in memory: returns (frames, stats),
+        frames with a leading axis F and a time axis ``t`` (s)."""
+        chunks: list[Frame] = []
+        stats = self.run(on_frames=chunks.append, progress=progress)
+        frames = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
+        frames["t"] = frames["step"] * self.params.dt
+        return frames, stats
+
     def _explain(self, frames: Frame, k: int) -> str:
         """Turn the error flags of frame k into advice."""
         flags = Error(int(frames["error"][k]))

@@ -22,9 +22,7 @@ def tiny(*extra):
 
 
 def collect(sim):
-    frames = []
-    sim.run(on_frames=frames.append, progress=False)
-    return {k: np.concatenate([f[k] for f in frames]) for k in frames[0]}
+    return sim.run_to_arrays()[0]
 
 
 def test_chunked_scan_equals_stepping_one_at_a_time():

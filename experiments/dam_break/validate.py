@@ -43,12 +43,8 @@ def front_history(
         ],
     )
     sim = Simulation.from_config(cfg)
-    frames = []
-    stats = sim.run(on_frames=frames.append, progress=False)
-    tag = sim.particles.tag
-    steps = np.concatenate([f["step"] for f in frames])
-    xs = np.concatenate([f["x"] for f in frames])
-    t = steps * sim.params.dt
+    frames, stats = sim.run_to_arrays()
+    tag, xs, t = sim.particles.tag, frames["x"], frames["t"]
     z = np.array([analysis.surge_front(x, tag, l0) for x in xs]) / A
     return t * np.sqrt(2 * cfg.physics.g / A), z, stats, sim
 

@@ -30,14 +30,11 @@ HERE = Path(__file__).parent
 def run(overrides=()):
     cfg = config.load("floating_box_2d", list(overrides))
     sim = Simulation.from_config(cfg)
-    frames = []
-    stats = sim.run(on_frames=frames.append, progress=False)
+    frames, stats = sim.run_to_arrays()
     blk = cfg.scene.bodies[0]
     width, height = blk.max[0] - blk.min[0], blk.max[-1] - blk.min[-1]
     rho_ratio = blk.density / cfg.physics.rho0
-    t = np.concatenate([f["step"] for f in frames]) * sim.params.dt
-    z = np.concatenate([f["body_x"] for f in frames])[:, 0, 1]
-    x = np.concatenate([f["x"] for f in frames])
+    t, z, x = frames["t"], frames["body_x"][:, 0, 1], frames["x"]
     fl = sim.particles.tag == Tag.FLUID
     l0 = cfg.numerics.l0
     centre = 0.5 * (blk.min[0] + blk.max[0])

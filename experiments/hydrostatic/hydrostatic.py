@@ -29,8 +29,7 @@ def run(overrides=()):
     """Returns a dict of measured values (SI units)."""
     cfg = config.load("hydrostatic_2d", list(overrides))
     sim = Simulation.from_config(cfg)
-    frames = []
-    stats = sim.run(on_frames=frames.append, progress=False)
+    frames, stats = sim.run_to_arrays()
     tag, l0, g, rho0 = (
         sim.particles.tag,
         cfg.numerics.l0,
@@ -38,10 +37,7 @@ def run(overrides=()):
         cfg.physics.rho0,
     )
     height = sim.particles.fluid_height
-    t = np.concatenate([f["step"] for f in frames]) * sim.params.dt
-    x = np.concatenate([f["x"] for f in frames])
-    v = np.concatenate([f["v"] for f in frames])
-    p = np.concatenate([f["p"] for f in frames])
+    t, x, v, p = (frames[k] for k in ("t", "x", "v", "p"))
     fl = tag == Tag.FLUID
     speed = np.sqrt(np.sum(v[:, fl] ** 2, axis=-1)).max(axis=1)
     settled = t >= 0.5 * t[-1]
