@@ -15,7 +15,8 @@ from pathlib import Path
 
 HERE = Path(__file__).parent
 A = 0.05715
-BODY = "scene.bodies=[{min=[0.2286,0.0],max=[0.2572,0.0286],density=800.0}]"
+# a box of 40 x 40 particles (1.8 % of the scene) on the bed at x = 4 a
+BODY = "scene.bodies=[{min=[0.2286,0.0],max=[0.24003,0.01143],density=800.0}]"
 
 
 def one(with_body: bool) -> dict:
@@ -49,6 +50,7 @@ def one(with_body: bool) -> dict:
         "particles": sim.n_particles,
         "rigid": sim.particles.counts.get("rigid", 0),
         "ms_per_step": round(1e3 * best / steps, 2),
+        "ns_per_particle_step": round(1e9 * best / steps / sim.n_particles, 1),
     }
 
 
@@ -71,8 +73,14 @@ def main():
         "with_ms": with_body,
         "extra": with_body / without - 1,
     }
+    per = {
+        b: min(r["ns_per_particle_step"] for r in rows if r["body"] == b)
+        for b in (0, 1)
+    }
+    result["extra_per_particle"] = per[1] / per[0] - 1
     print(
-        f"one body adds {100 * result['extra']:.1f} % to the step ({without} -> {with_body} ms, best of two runs each)"
+        f"one body adds {100 * result['extra']:.1f} % to the step ({without} -> {with_body} ms, "
+        f"best of two runs each), {100 * result['extra_per_particle']:.1f} % per particle-step"
     )
     (HERE / "body_cost.json").write_text(json.dumps(result, indent=1))
 

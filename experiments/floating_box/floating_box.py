@@ -1,9 +1,10 @@
 """Floating box (floating_box_2d): equilibrium draft against Archimedes and the
 heave period against the one expected from waterplane stiffness and mass.
 
-Draft = mean free-surface height away from the box (the top fluid particles
-more than one box width from it, plus l0/2) minus the box's bottom face (centre
-of mass - h/2), averaged over the last quarter of the run. Archimedes: draft =
+Draft = mean free-surface height away from the box (the highest fluid particle
+of each l0-wide column between one and 2.5 box widths from it, plus l0/2)
+minus the box's bottom face (centre of mass - h/2), averaged over the last
+quarter of the run. Archimedes: draft =
 (rho_body / rho0) h. Heave period: twice the mean spacing of the zero crossings
 of z_com minus its final mean; expected 2 pi sqrt(m / k) with m = rho_body B h
 and k = rho0 g B per unit length (added mass neglected).
@@ -27,14 +28,15 @@ from emps_jax.state import Tag
 HERE = Path(__file__).parent
 
 
-def run(overrides=()):
-    cfg = config.load("floating_box_2d", list(overrides))
+def run(overrides=(), case="floating_box_2d"):
+    cfg = config.load(case, list(overrides))
     sim = Simulation.from_config(cfg)
     frames, stats = sim.run_to_arrays()
     blk = cfg.scene.bodies[0]
     width, height = blk.max[0] - blk.min[0], blk.max[-1] - blk.min[-1]
     rho_ratio = blk.density / cfg.physics.rho0
-    t, z, x = frames["t"], frames["body_x"][:, 0, 1], frames["x"]
+    vert = sim.params.dim - 1
+    t, z, x = frames["t"], frames["body_x"][:, 0, vert], frames["x"]
     fl = sim.particles.tag == Tag.FLUID
     l0 = cfg.numerics.l0
     centre = 0.5 * (blk.min[0] + blk.max[0])
@@ -45,8 +47,12 @@ def run(overrides=()):
             & (np.abs(xk[:, 0] - centre) > width)
             & (np.abs(xk[:, 0] - centre) < 2.5 * width)
         )
-        top = xk[far, 1].max()
-        surface.append(xk[far & (xk[:, 1] > top - 1.5 * l0), 1].mean() + 0.5 * l0)
+        # the highest particle of each l0-wide column, plus half a spacing
+        cols = np.floor(xk[far, :vert] / l0).astype(int)
+        keys = cols[:, 0] if vert == 1 else cols[:, 0] * 100_000 + cols[:, 1]
+        order = np.lexsort((xk[far, vert], keys))
+        last = np.r_[keys[order][1:] != keys[order][:-1], True]
+        surface.append(xk[far, vert][order][last].mean() + 0.5 * l0)
     surface = np.asarray(surface)
     late = t >= 0.75 * t[-1]
     draft = float(np.mean(surface[late] - (z[late] - 0.5 * height)))
@@ -77,11 +83,13 @@ def run(overrides=()):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--set", action="append", default=[])
+    ap.add_argument("--case", default="floating_box_2d")
     args = ap.parse_args()
-    r = run(args.set)
+    r = run(args.set, args.case)
     public = {k: v for k, v in r.items() if not k.startswith("_")}
     print(json.dumps(public, indent=1))
-    (HERE / "results.json").write_text(json.dumps(public, indent=1))
+    stem = "" if args.case == "floating_box_2d" else f"_{args.case}"
+    (HERE / f"results{stem}.json").write_text(json.dumps(public, indent=1))
     import matplotlib
 
     matplotlib.use("Agg")
@@ -96,7 +104,7 @@ def main():
     ax.set_ylabel("draft (m)")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(HERE / "floating_box.png")
+    fig.savefig(HERE / f"floating_box{stem}.png")
 
 
 if __name__ == "__main__":

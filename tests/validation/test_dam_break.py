@@ -43,3 +43,17 @@ def test_hydrostatic_floor_pressure():
     print({k: v for k, v in r.items() if not k.startswith("_")})
     assert abs(r["p_floor_error"]) <= 0.05
     assert np.isfinite(r["max_speed_all"])
+
+
+def test_floating_box_2d_draft_against_archimedes():
+    sys.path.insert(
+        0, str(Path(__file__).resolve().parents[2] / "experiments" / "floating_box")
+    )
+    import floating_box
+
+    r = floating_box.run(["numerics.l0=0.005", "time.t_end=1.5"])  # box 12 l0 high
+    print({k: v for k, v in r.items() if not k.startswith("_")})
+    assert abs(r["draft_error"]) <= 0.05
+    assert (
+        r["heave_period"] > r["heave_period_expected_no_added_mass"]
+    )  # added mass lengthens it
