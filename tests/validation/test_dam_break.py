@@ -45,13 +45,16 @@ def test_hydrostatic_floor_pressure():
     assert np.isfinite(r["max_speed_all"])
 
 
+@pytest.mark.slow
 def test_floating_box_2d_draft_against_archimedes():
+    # the stated resolution: box 20 l0 high, 2 s (about 5 min on 2 cores); at
+    # 12 l0 the draft is 6 % short, at 6 l0 in 3D 8 % short
     sys.path.insert(
         0, str(Path(__file__).resolve().parents[2] / "experiments" / "floating_box")
     )
     import floating_box
 
-    r = floating_box.run(["numerics.l0=0.005", "time.t_end=1.5"])  # box 12 l0 high
+    r = floating_box.run()
     print({k: v for k, v in r.items() if not k.startswith("_")})
     assert abs(r["draft_error"]) <= 0.05
     assert (
