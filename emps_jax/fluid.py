@@ -162,21 +162,33 @@ def make_step(params: FluidParams, neighbours: Neighbours) -> StepFn:
         nbr = neighbours.update(x, nbr)
         ref1 = nbr.reference_position
 
+        # (only the terms that are switched on are summed)
         def predictor_terms(pairs):
             dv = v[pairs.j] - v
-            lap = kernels.laplacian_term(pairs, dv, params.re_laplacian)
-            hit = kernels.collision_term(
-                pairs, dv, params.collision_distance, params.restitution
-            )
-            return lap, hit
+            terms = {}
+            if params.nu > 0:
+                terms["lap"] = kernels.laplacian_term(pairs, dv, params.re_laplacian)
+            if params.collision_distance > 0:
+                terms["hit"] = kernels.collision_term(
+                    pairs, dv, params.collision_distance, params.restitution
+                )
+            return terms
 
-        zero = jnp.zeros_like(v)
-        lap, hit = kernels.pair_sum(
-            x, nbr.idx, tag, safe_r, predictor_terms, (zero, zero)
-        )
+        init = {
+            k: jnp.zeros_like(v)
+            for k, on in (
+                ("lap", params.nu > 0),
+                ("hit", params.collision_distance > 0),
+            )
+            if on
+        }
+        sums = kernels.pair_sum(x, nbr.idx, tag, safe_r, predictor_terms, init)
         lap_scale = 2.0 * dim / (params.ref_laplacian.lambda0 * params.ref_laplacian.n0)
-        accel = jnp.asarray(params.gravity, dtype) + params.nu * lap_scale * lap
-        v = v + hit if params.collision_distance > 0 else v
+        accel = jnp.asarray(params.gravity, dtype)
+        if "lap" in sums:
+            accel = accel + params.nu * lap_scale * sums["lap"]
+        if "hit" in sums:
+            v = v + sums["hit"]
         v_star = jnp.where(moving[:, None], v + dt * accel, 0.0)
         x_star = x + dt * v_star
 

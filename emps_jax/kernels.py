@@ -62,11 +62,12 @@ def lattice_reference(dim: int, l0: float, re: float) -> Reference:
 
 
 class Pairs(NamedTuple):
-    """Geometry of each particle with its k-th listed neighbour (one column).
+    """Geometry of each particle with its listed neighbours: all of them
+    (fields (N, K) and (N, K, d)) or one column of the list ((N,), (N, d)).
 
-    dx: (N, d) x_j - x_i, m.  r: (N,) |x_j - x_i|, m, with a safe value (not 0)
-    where ``valid`` is False.  valid: (N,) the slot holds a real pair.
-    j: (N,) neighbour index, clipped to N - 1 on empty slots.  tag_j: (N,) its tag.
+    dx: x_j - x_i, m.  r: |x_j - x_i|, m, with a safe value (not 0) where
+    ``valid`` is False.  valid: the slot holds a real pair.  j: neighbour
+    index, clipped to N - 1 on empty slots.  tag_j: the neighbour's tag.
     """
 
     dx: Array
@@ -80,29 +81,18 @@ class Pairs(NamedTuple):
         return a.reshape(a.shape[:1] + (1,) * (self.r.ndim - 1) + a.shape[1:])
 
 
-def pair_block(x: Array, idx: Array, tag: Array, safe_r: float) -> Pairs:
-    """Pairs of every particle with all its listed neighbours: fields of shape
-    (N, K) and (N, K, d). Guarded like ``pair_column``."""
-    n = x.shape[0]
-    j = jnp.minimum(idx, n - 1)
-    dx = x[j] - x[:, None, :]
-    r2 = jnp.sum(dx * dx, axis=-1)
-    valid = (idx < n) & (r2 > 0.0)
-    r = jnp.sqrt(jnp.where(valid, r2, safe_r * safe_r))
-    return Pairs(dx=dx, r=r, valid=valid, j=j, tag_j=tag[j])
-
-
-def pair_column(x: Array, col: Array, tag: Array, safe_r: float) -> Pairs:
-    """Pairs of every particle with neighbour ``col`` (N,) (N marks none).
+def pairs_of(x: Array, idx: Array, tag: Array, safe_r: float) -> Pairs:
+    """Pairs of every particle with the neighbours in idx, (N, K) or one
+    column (N,) (N marks an empty slot). x: (N, d); tag: (N,).
 
     Empty slots and coincident particles get r = safe_r, so that 1/r stays
     finite in the forward pass and in gradients (guard before dividing).
     """
     n = x.shape[0]
-    j = jnp.minimum(col, n - 1)
-    dx = x[j] - x
+    j = jnp.minimum(idx, n - 1)
+    dx = x[j] - x.reshape(x.shape[:1] + (1,) * (idx.ndim - 1) + x.shape[1:])
     r2 = jnp.sum(dx * dx, axis=-1)
-    valid = (col < n) & (r2 > 0.0)
+    valid = (idx < n) & (r2 > 0.0)
     r = jnp.sqrt(jnp.where(valid, r2, safe_r * safe_r))
     return Pairs(dx=dx, r=r, valid=valid, j=j, tag_j=tag[j])
 
@@ -115,12 +105,12 @@ def pair_sum(x: Array, idx: Array, tag: Array, safe_r: float, term, init=None):
     visits one column at a time (``lax.fori_loop``, leaves shaped like init).
     """
     if init is None:
-        pairs = pair_block(x, idx, tag, safe_r)
+        pairs = pairs_of(x, idx, tag, safe_r)
         return jax.tree.map(lambda a: jnp.sum(a, axis=1), term(pairs))
     idx_t = idx.T
 
     def body(k, acc):
-        pairs = pair_column(x, idx_t[k], tag, safe_r)
+        pairs = pairs_of(x, idx_t[k], tag, safe_r)
         return jax.tree.map(jnp.add, acc, term(pairs))
 
     return lax.fori_loop(0, idx.shape[1], body, init)
