@@ -1,4 +1,5 @@
-"""The ``emps`` command: run a case, list the built-in cases."""
+"""The ``emps`` command: run a case, list the built-in cases, make surfaces
+and pictures of a run file."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import tomllib
 
-from . import config
+from . import commands, config
 
 
 def _run(args) -> int:
@@ -71,12 +72,14 @@ def _run(args) -> int:
         stats = sim.run(on_frames=writer.write, progress=not args.quiet)
     except SimulationError as e:
         writer.close()
+        commands.after_run(path)
         print(
             f"emps: error: {e}\nemps: frames up to the error are kept in {path}",
             file=sys.stderr,
         )
         return 3
     writer.close()
+    commands.after_run(path)
     print(
         f"emps: done in {stats['wall_s']:.1f} s, {stats['steps']} steps, "
         f"{stats['particle_steps_per_s'] / 1e6:.2f} M particle-steps/s "
@@ -121,12 +124,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     sub.add_parser("cases", help="list the built-in cases")
+    commands.add_parsers(sub)
     args = parser.parse_args(argv)
     try:
         if args.command == "cases":
             for name, text in config.builtin_cases().items():
                 print(f"{name:20s} {text}")
             return 0
+        if args.command in commands.COMMANDS:
+            return commands.dispatch(args)
         return _run(args)
     except (config.ConfigError, ValueError) as e:
         print(f"emps: error: {e}", file=sys.stderr)
