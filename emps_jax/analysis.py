@@ -75,3 +75,47 @@ def floor_pressure(
     wall_row = keep & (tag == Tag.WALL) & (np.abs(z + 0.5 * l0) < 0.25 * l0)
     pf, pw = float(p[fluid_row].mean()), float(p[wall_row].mean())
     return pf, pw, 0.5 * (pf + pw)
+
+
+def dam_break_bore(h0: float, h1: float, g: float = 9.81) -> dict[str, float]:
+    """Shallow-water dam break of depth h0 onto still water h1 > 0 (Stoker
+    1957): the depth h_m and speed u_m behind the bore and the bore's speed U,
+    from the rarefaction u_m = 2 (sqrt(g h0) - sqrt(g h_m)) and the bore
+    relations U = sqrt(g h_m (h_m + h1) / (2 h1)), u_m = U (1 - h1 / h_m).
+    On a dry bed (h1 = 0) the Ritter front speed 2 sqrt(g h0). m, m/s."""
+    if h1 <= 0:
+        return {"h_m": 0.0, "u_m": 2 * np.sqrt(g * h0), "U": 2 * np.sqrt(g * h0)}
+
+    def mismatch(hm):
+        u_bore = np.sqrt(g * hm * (hm + h1) / (2 * h1)) * (1 - h1 / hm)
+        return 2 * (np.sqrt(g * h0) - np.sqrt(g * hm)) - u_bore
+
+    lo, hi = h1, h0
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if mismatch(mid) > 0 else (lo, mid)
+    hm = 0.5 * (lo + hi)
+    big_u = float(np.sqrt(g * hm * (hm + h1) / (2 * h1)))
+    return {"h_m": float(hm), "u_m": big_u * (1 - h1 / hm), "U": big_u}
+
+
+def gauge(
+    x: np.ndarray, v: np.ndarray, tag: np.ndarray, x_gauge: float, l0: float
+) -> tuple[float, float]:
+    """Flow depth (m) and depth-averaged horizontal velocity (m/s) at x_gauge,
+    from the fluid particles within l0 of it in x: depth = highest particle
+    centre + l0/2 (0 and 0 where the bed is dry). 2D frames."""
+    near = (tag == Tag.FLUID) & (np.abs(x[:, 0] - x_gauge) < l0)
+    if not near.any():
+        return 0.0, 0.0
+    return float(x[near, -1].max() + 0.5 * l0), float(v[near, 0].mean())
+
+
+def drag_coefficient_jra(width: float, depth: float) -> float:
+    """C_d of a bridge deck in a current, Japanese Specifications for Highway
+    Bridges: 2.1 - 0.1 B/D for 1 <= B/D < 8, 1.3 for B/D >= 8 (B the deck
+    width along the flow, D its depth)."""
+    ratio = width / depth
+    if ratio < 1:
+        raise ValueError(f"B/D = {ratio:.3g} < 1 is outside the rule's range")
+    return 2.1 - 0.1 * ratio if ratio < 8 else 1.3

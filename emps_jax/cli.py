@@ -16,7 +16,7 @@ from . import commands, config
 def _run(args) -> int:
     import jax
 
-    from . import io, plots
+    from . import bearings, io, plots
     from .rollout import Simulation, SimulationError
 
     if args.restart:
@@ -43,9 +43,10 @@ def _run(args) -> int:
                 )
             last = {k: g[k][-1] for k in ("x", "v", "p", "n")}
             if "bodies" in f:
-                last.update(
-                    {f"body_{k}": f["bodies"][k][-1] for k in ("x", "q", "v", "omega")}
-                )
+                b = f["bodies"]
+                names = ("x", "q", "v", "omega", io.LOAD_FIELD, *io.PER_BODY_FIELDS)
+                last.update({f"body_{k}": b[k][-1] for k in names})
+                last["body_failed_step"] = b["failed_step"][:]
             step = int(g["step"][-1])
         sim.restore(last, step)
         writer = io.RunWriter.append(args.restart)
@@ -59,6 +60,7 @@ def _run(args) -> int:
             sim.save_every,
             cfg.numerics.dtype,
             sim.state.bodies,
+            sim.particles.densities,
         )
     p = sim.params
     counts = ", ".join(f"{v} {k}" for k, v in sim.particles.counts.items())
@@ -85,6 +87,10 @@ def _run(args) -> int:
         f"{stats['particle_steps_per_s'] / 1e6:.2f} M particle-steps/s "
         f"(compile included), {stats['reallocations']} neighbour reallocations"
     )
+    weight = np.asarray(sim.state.bodies.mass) * cfg.physics.g
+    unit = " per m of bridge" if p.dim == 2 else ""
+    for line in bearings.summary(sim.state.bearings, p.dt, weight):
+        print(f"emps: bearings{unit}: {line}")
     print(f"emps: results: {path}")
     if cfg.output.plot:
         pt = sim.state.particles

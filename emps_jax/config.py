@@ -88,6 +88,50 @@ class Time:
     t_end: float = 0.5  # s
     save_dt: float = 0.01  # s between frames
     frames_per_chunk: int = 5  # frames per jitted chunk (host checks between)
+    # damped relaxation before t = 0 (bodies held): the start-up transient of a
+    # lattice next to walls is damped away instead of ringing through the run
+    settle: float = 0.0  # s; 0: start from the lattice as built
+    settle_damping: float = 0.01  # fraction of fluid velocity removed per step
+
+
+@dataclasses.dataclass(frozen=True)
+class Bridge:
+    """A parametric girder bridge hit by a dam-break bore (``bridge.py``).
+
+    Axes: x is the flow direction, the last axis is vertical, and in 3D y is
+    the bridge's (span) axis. The superstructure (slab and girders, composite)
+    is one rigid body held by its bearings until (16) F_v > F_d; the piers are
+    fixed walls. Lengths in m. Defaults: the laboratory bridge of
+    ``bridge.LAB_SCALE`` (1:50 Froude scale of ``bridge.FULL_SCALE``).
+    """
+
+    enabled: bool = False
+    # superstructure cross-section (in the x-vertical plane)
+    x: float = 1.2  # upstream edge of the deck
+    deck_width: float = 0.18  # B, along the flow
+    slab_thickness: float = 0.005  # at least one particle layer
+    girders: int = 4
+    girder_depth: float = 0.035  # below the slab: web + bottom flange
+    flange_width: float = 0.008
+    flange_layers: int = 1  # bottom-flange thickness, particle layers
+    web_layers: int = 1  # web thickness, particle layers
+    overhang: float = 0.02  # deck edge to the outer girder's web centre
+    clearance: float = 0.04  # girder soffit above still water (or the bed if dry)
+    mass_per_length: float = 4.0  # kg per m of bridge length (slab, girders, pavement)
+    # along the bridge axis (3D)
+    spans: int = 5
+    span_length: float = 0.6
+    pier: bool = True  # piers under the supports (2D: a wall across the channel)
+    pier_length: float = 0.04  # along the flow
+    pier_width: float = 0.04  # along the bridge axis (3D)
+    # the tsunami: a reservoir of height h0 released over still water
+    reservoir_length: float = 0.6  # from the upstream tank wall to the gate
+    reservoir_height: float = 0.22  # h0, the wave-height parameter
+    still_water: float = 0.08  # h1 downstream of the gate (0: dry bed)
+    # bearings, eq. (16), for the whole superstructure
+    bearing_capacity: float = 0.5  # F_d, uplift capacity in superstructure weights
+    shear_capacity: float = 0.0  # horizontal, in weights; 0: never fails in shear
+    filter_time: float = 0.002  # s, low-pass of the load (16) compares; 0: raw
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,6 +148,7 @@ class Config:
     numerics: Numerics = Numerics()
     time: Time = Time()
     output: Output = Output()
+    bridge: Bridge = Bridge()
 
 
 SECTIONS = {
@@ -112,6 +157,7 @@ SECTIONS = {
     "numerics": Numerics,
     "time": Time,
     "output": Output,
+    "bridge": Bridge,
 }
 
 
@@ -284,6 +330,12 @@ def validate(cfg: Config) -> None:
         _positive(f"scene.tank[{k}]", size)
     if s.headroom < 0:
         raise ConfigError(f"scene.headroom must be >= 0, got {s.headroom}")
+    if cfg.bridge.enabled:
+        from . import bridge  # bridge builds on config
+
+        _positive("numerics.l0", nu.l0)
+        bridge.validate(cfg)
+        s = bridge.expand(cfg).scene
     if not s.fluid:
         raise ConfigError(
             "scene.fluid is empty: give at least one {min = [...], max = [...]} block"
@@ -355,6 +407,11 @@ def validate(cfg: Config) -> None:
         )
     _positive("time.t_end", tm.t_end)
     _positive("time.save_dt", tm.save_dt)
+    if tm.settle < 0 or not 0 < tm.settle_damping < 1:
+        raise ConfigError(
+            f"time.settle must be >= 0 and time.settle_damping in (0, 1), got "
+            f"{tm.settle}, {tm.settle_damping}"
+        )
     if tm.frames_per_chunk < 1:
         raise ConfigError(
             f"time.frames_per_chunk must be >= 1, got {tm.frames_per_chunk}"

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import kernels, rigid
+from . import bearings, kernels, rigid
 from .config import Config, ConfigError
 from .neighbours import NeighborList, Neighbours
 from .state import BodyParticles, Error, Particles, State, Tag
@@ -127,10 +127,13 @@ def pressure(n, n0: float, rho0: float, c: float, has_pressure):
     return jnp.where(has_pressure & (rho > rho0), c * c * (rho - rho0), 0.0)
 
 
-def density_and_pressure(x, idx, tag, params: FluidParams):
+def density_and_pressure(x, idx, tag, params: FluidParams, rows: int | None = None):
     """Number density n (9) and pressure P (8) of fluid and wall particles;
-    dummies and padding get P = 0. Returns (n, p), each (N,)."""
-    n = kernels.number_density(x, idx, tag, params.re_density, params.l0)
+    dummies and padding get P = 0. Returns (n, p), each (N,). ``rows``: only
+    the first rows are evaluated (the others, dummies, get n = 0)."""
+    rows = x.shape[0] if rows is None else rows
+    n = kernels.number_density(x, idx[:rows], tag, params.re_density, params.l0)
+    n = _pad_rows(n, x.shape[0])
     has_pressure = (tag == Tag.FLUID) | (tag == Tag.WALL) | (tag == Tag.RIGID)
     return n, pressure(n, params.ref_density.n0, params.rho0, params.c, has_pressure)
 
@@ -144,14 +147,21 @@ def with_pressure(pt: Particles, nbr: NeighborList, params: FluidParams) -> Part
 StepFn = Callable[[State, NeighborList], tuple[State, NeighborList]]
 
 
-def make_step(params: FluidParams, neighbours: Neighbours) -> StepFn:
-    """The jittable E-MPS step for ``params``; see the module docstring."""
+def make_step(params: FluidParams, neighbours: Neighbours, tag=None) -> StepFn:
+    """The jittable E-MPS step for ``params``; see the module docstring.
+    ``tag`` (N,) (host array, optional): the particles' tags, from which the
+    passes learn how many leading rows they need (``row_counts``): the
+    predictor and the gradient run over the moving particles only, number
+    density over those and the walls; dummy rows are skipped (their n is 0)."""
     dt, dim = params.dt, params.dim
     safe_r = params.l0
+    rows = None if tag is None else row_counts(tag)
 
     def step(state: State, nbr: NeighborList) -> tuple[State, NeighborList]:
         pt = state.particles
         tag, x, v = pt.tag, pt.x, pt.v
+        n_all = x.shape[0]
+        n_moving, n_pressure = (n_all, n_all) if rows is None else rows
         dtype = x.dtype
         fluid = tag == Tag.FLUID
         moving = fluid | (tag == Tag.RIGID)  # bodies move as fluid first (13)
@@ -164,7 +174,7 @@ def make_step(params: FluidParams, neighbours: Neighbours) -> StepFn:
 
         # (only the terms that are switched on are summed)
         def predictor_terms(pairs):
-            dv = v[pairs.j] - v
+            dv = v[pairs.j] - pairs.own(v)
             terms = {}
             if params.nu > 0:
                 terms["lap"] = kernels.laplacian_term(pairs, dv, params.re_laplacian)
@@ -175,14 +185,17 @@ def make_step(params: FluidParams, neighbours: Neighbours) -> StepFn:
             return terms
 
         init = {
-            k: jnp.zeros_like(v)
+            k: jnp.zeros_like(v[:n_moving])
             for k, on in (
                 ("lap", params.nu > 0),
                 ("hit", params.collision_distance > 0),
             )
             if on
         }
-        sums = kernels.pair_sum(x, nbr.idx, tag, safe_r, predictor_terms, init)
+        sums = kernels.pair_sum(
+            x, nbr.idx[:n_moving], tag, safe_r, predictor_terms, init
+        )
+        sums = {k: _pad_rows(a, n_all) for k, a in sums.items()}
         lap_scale = 2.0 * dim / (params.ref_laplacian.lambda0 * params.ref_laplacian.n0)
         accel = jnp.asarray(params.gravity, dtype)
         if "lap" in sums:
@@ -196,13 +209,20 @@ def make_step(params: FluidParams, neighbours: Neighbours) -> StepFn:
         nbr = neighbours.update(x_star, nbr)
         rebuilt = jnp.any(ref0 != ref1).astype(jnp.int32)
         rebuilt += jnp.any(ref1 != nbr.reference_position).astype(jnp.int32)
-        n, p = density_and_pressure(x_star, nbr.idx, tag, params)
+        n, p = density_and_pressure(x_star, nbr.idx, tag, params, n_pressure)
         n0 = params.ref_density.n0
 
         # 4. pressure gradient (2) and correction.
         grad_p = kernels.pressure_gradient(
-            x_star, nbr.idx, tag, p, params.re_gradient, params.ref_gradient, safe_r
+            x_star,
+            nbr.idx[:n_moving],
+            tag,
+            p,
+            params.re_gradient,
+            params.ref_gradient,
+            safe_r,
         )
+        grad_p = _pad_rows(grad_p, n_all)
         if params.local_density:
             inv_rho = 1.0 / (params.rho0 * jnp.maximum(n / n0, 1.0))
         else:
@@ -213,8 +233,9 @@ def make_step(params: FluidParams, neighbours: Neighbours) -> StepFn:
         v_new = v_star + dv
         x_new = x_star + dt * dv
 
-        # 5. rigid bodies: momentum of their particles -> body motion (13)-(15).
-        bodies, force, torque, xb, vb = rigid.project(
+        # 5. rigid bodies: momentum of their particles -> loads (13)(14), the
+        # bearing check (16), body motion and particle placement (11)(12)(15).
+        force, torque = rigid.loads(
             state.bodies,
             members.body,
             members.mass,
@@ -223,6 +244,10 @@ def make_step(params: FluidParams, neighbours: Neighbours) -> StepFn:
             _pad3(v_new[members.index]),
             dt,
             planar=dim == 2,
+        )
+        held = bearings.update(state.bearings, force, state.step, dim)
+        bodies, xb, vb = rigid.move(
+            state.bodies, force, torque, members.body, members.offset, dt, held.held
         )
         x_new = x_new.at[members.index].set(xb[:, :dim].astype(dtype))
         v_new = v_new.at[members.index].set(vb[:, :dim].astype(dtype))
@@ -241,11 +266,31 @@ def make_step(params: FluidParams, neighbours: Neighbours) -> StepFn:
                 members=members,
                 force=force,
                 torque=torque,
+                bearings=held,
             ),
             nbr,
         )
 
     return step
+
+
+def _pad_rows(a, n: int):
+    """(R, ...) -> (n, ...) with zero rows appended."""
+    return jnp.pad(a, ((0, n - a.shape[0]),) + ((0, 0),) * (a.ndim - 1))
+
+
+def row_counts(tag: np.ndarray) -> tuple[int, int]:
+    """(moving, with pressure): the leading rows that the step's passes need
+    when particles are ordered fluid/rigid, then walls, then the rest (as
+    ``scene.build`` orders them); all N rows where they are not."""
+    tag = np.asarray(tag)
+    n = len(tag)
+    moving = int(np.sum((tag == Tag.FLUID) | (tag == Tag.RIGID)))
+    pressure = moving + int(np.sum(tag == Tag.WALL))
+    ordered = np.all(
+        (tag[:moving] == Tag.FLUID) | (tag[:moving] == Tag.RIGID)
+    ) and np.all(tag[moving:pressure] == Tag.WALL)
+    return (moving, pressure) if ordered else (n, n)
 
 
 def _pad3(a):
@@ -273,9 +318,21 @@ def detect_errors(pt: Particles, params: FluidParams):
     )
 
 
-def initial_state(sp, densities: tuple[float, ...], l0: float, dtype) -> State:
+def initial_state(
+    sp,
+    densities: tuple[float, ...],
+    l0: float,
+    dtype,
+    supports=None,
+    g=9.81,
+    load_alpha=1.0,
+) -> State:
     """Particles at rest as built by ``scene.build`` (sp), with rigid bodies of
-    the given densities (kg/m^3, one per body) made from their particles."""
+    the given densities (kg/m^3, one per body) made from their particles.
+    ``supports``: (B, 2) uplift and shear capacity of each body's bearings in
+    its own weights M g (inf: never fails; 0 shear: none; None or NaN rows:
+    a free body); g in m/s^2; load_alpha: the bearings' filter weight
+    (``bearings.py``)."""
     x, tag = sp.x, sp.tag
     n, dim = x.shape
     index = np.nonzero(sp.body >= 0)[0].astype(np.int32)
@@ -304,6 +361,15 @@ def initial_state(sp, densities: tuple[float, ...], l0: float, dtype) -> State:
         mass=jnp.asarray(total, f64),
         inertia=jnp.asarray(inertia, f64),
     )
+    weight = total * g
+    dead_load = np.zeros((nb, 3))
+    dead_load[:, dim - 1] = -weight  # the filter starts from rest
+    sup = np.full((nb, 2), np.nan)
+    if supports is not None and nb:
+        sup = np.asarray(supports, float).reshape(nb, 2)
+    held = ~np.isnan(sup[:, 0])
+    cap = np.where(held, sup[:, 0] * weight, np.inf)
+    shear = np.where(held & (sup[:, 1] > 0), sup[:, 1] * weight, np.inf)
     members = BodyParticles(
         index=jnp.asarray(index),
         body=jnp.asarray(body, jnp.int32),
@@ -327,4 +393,7 @@ def initial_state(sp, densities: tuple[float, ...], l0: float, dtype) -> State:
         members=members,
         force=jnp.zeros((nb, 3), f64),
         torque=jnp.zeros((nb, 3), f64),
+        bearings=bearings.Bearings.create(
+            cap, shear, held, f64, load=dead_load, alpha=load_alpha
+        ),
     )

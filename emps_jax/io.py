@@ -9,6 +9,12 @@ Layout (README "Run file"):
     frames/p         (F, N) Pa       frames/n     (F, N) number density
     bodies/x         (F, B, 3) m centre of mass      bodies/q (F, B, 4) (w, x, y, z)
     bodies/v, omega  (F, B, 3)       bodies/force, torque (F, B, 3) eqs. (13), (14)
+                     (force, torque: averaged over the steps since the previous frame)
+    bodies/held      (F, B) bool, still on its bearings (16)
+    bodies/load      (F, B, 3) N, the low-passed load that (16) compares
+    bodies/peak_uplift, peak_horizontal (F, B) N, largest F_v, |F_h| while held so far
+    bodies/failed_time (B,) s when the bearings failed (NaN: not failed), and
+    bodies/failed_step (B,) (-1: not failed), rewritten with every chunk
     bodies/mass (B,) kg, bodies/inertia (B, 3, 3) body frame, bodies/density (B,)
     (bodies/* only where the scene has bodies; 2D runs keep z components zero)
 Frames are appended and flushed after every chunk, so a killed run leaves a
@@ -28,6 +34,8 @@ from .state import TAG_NAMES
 
 FRAME_FIELDS = ("x", "v", "p", "n")
 BODY_FIELDS = ("x", "q", "v", "omega", "force", "torque")
+PER_BODY_FIELDS = ("held", "peak_uplift", "peak_horizontal")
+LOAD_FIELD = "load"  # (F, B, 3) the filtered load of (16)
 
 
 class RunFileError(ValueError):
@@ -52,8 +60,10 @@ class RunWriter:
         save_every: int,
         dtype,
         bodies=None,
+        densities=(),
     ) -> RunWriter:
-        """``bodies``: the initial ``rigid.Bodies`` (mass and inertia are saved)."""
+        """``bodies``: the initial ``rigid.Bodies`` (mass and inertia are saved),
+        ``densities`` (B,) kg/m^3."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         f = h5py.File(path, "w")
@@ -80,17 +90,26 @@ class RunWriter:
                 dtype=dtype,
                 chunks=(1, *shape),
             )
-        nb = len(cfg.scene.bodies)
+        nb = 0 if bodies is None else int(bodies.mass.shape[0])
         if nb:
             b = f.create_group("bodies")
-            for name in BODY_FIELDS:
+            for name in (*BODY_FIELDS, LOAD_FIELD):
                 shape = (nb, 4 if name == "q" else 3)
                 b.create_dataset(
                     name, shape=(0, *shape), maxshape=(None, *shape), dtype="f8"
                 )
+            for name in PER_BODY_FIELDS:
+                b.create_dataset(
+                    name,
+                    shape=(0, nb),
+                    maxshape=(None, nb),
+                    dtype=bool if name == "held" else "f8",
+                )
+            b["failed_step"] = np.full(nb, -1, np.int64)
+            b["failed_time"] = np.full(nb, np.nan)
             b["mass"] = np.asarray(bodies.mass)
             b["inertia"] = np.asarray(bodies.inertia)
-            b["density"] = np.array([blk.density for blk in cfg.scene.bodies])
+            b["density"] = np.asarray(densities, float)
         f.flush()
         return cls(f, dt)
 
@@ -112,9 +131,12 @@ class RunWriter:
             g[name][f0:] = frames[name]
         if "bodies" in self.f:
             b = self.f["bodies"]
-            for name in BODY_FIELDS:
+            for name in (*BODY_FIELDS, *PER_BODY_FIELDS, LOAD_FIELD):
                 b[name].resize(f0 + k, axis=0)
                 b[name][f0:] = frames[f"body_{name}"]
+            failed = np.asarray(frames["body_failed_step"][-1])
+            b["failed_step"][:] = failed
+            b["failed_time"][:] = np.where(failed >= 0, failed * self.dt, np.nan)
         self.f.flush()
 
     def close(self) -> None:

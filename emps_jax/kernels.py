@@ -77,20 +77,26 @@ class Pairs(NamedTuple):
     tag_j: Array
 
     def own(self, a: Array) -> Array:
-        """A per-particle array (N, ...) broadcast against the pair axes."""
+        """A per-particle array (N, ...) taken at the pairs' rows (the first R
+        particles) and broadcast against the pair axes."""
+        rows = self.r.shape[0]
+        a = a[:rows]
         return a.reshape(a.shape[:1] + (1,) * (self.r.ndim - 1) + a.shape[1:])
 
 
 def pairs_of(x: Array, idx: Array, tag: Array, safe_r: float) -> Pairs:
-    """Pairs of every particle with the neighbours in idx, (N, K) or one
-    column (N,) (N marks an empty slot). x: (N, d); tag: (N,).
+    """Pairs of the first R particles with their neighbours in idx, (R, K) or
+    one column (R,) (N marks an empty slot), R <= N: the rows of the list that
+    a pass needs (particles are ordered fluid, rigid, wall, dummy, so the
+    moving ones and those with pressure are leading rows). x: (N, d); tag: (N,).
 
     Empty slots and coincident particles get r = safe_r, so that 1/r stays
     finite in the forward pass and in gradients (guard before dividing).
     """
-    n = x.shape[0]
+    n, rows = x.shape[0], idx.shape[0]
     j = jnp.minimum(idx, n - 1)
-    dx = x[j] - x.reshape(x.shape[:1] + (1,) * (idx.ndim - 1) + x.shape[1:])
+    own = x[:rows]
+    dx = x[j] - own.reshape(own.shape[:1] + (1,) * (idx.ndim - 1) + own.shape[1:])
     r2 = jnp.sum(dx * dx, axis=-1)
     valid = (idx < n) & (r2 > 0.0)
     r = jnp.sqrt(jnp.where(valid, r2, safe_r * safe_r))
@@ -98,7 +104,7 @@ def pairs_of(x: Array, idx: Array, tag: Array, safe_r: float) -> Pairs:
 
 
 def pair_sum(x: Array, idx: Array, tag: Array, safe_r: float, term, init=None):
-    """sum over neighbours of term(pairs), for idx (N, K).
+    """sum over neighbours of term(pairs), for idx (R, K): (R, ...) sums.
 
     ``term`` maps ``Pairs`` to a pytree of (N, K, ...) arrays; all its leaves
     are reduced over K in one fused pass. With ``init`` given, the sum instead
@@ -139,7 +145,9 @@ def gradient_term(pairs: Pairs, p: Array, re: float) -> Array:
     summed and scaled by d / n0_grad, eq. (2). p: (N,) Pa."""
     mask = pairs.valid & pushes(pairs.tag_j)
     coef = jnp.where(
-        mask, (p[pairs.j] + p) * weight_gradient(pairs.r, re) / pairs.r**2, 0.0
+        mask,
+        (p[pairs.j] + pairs.own(p)) * weight_gradient(pairs.r, re) / pairs.r**2,
+        0.0,
     )
     return coef[..., None] * pairs.dx
 
@@ -183,7 +191,12 @@ def pressure_gradient(
     p: (N,) Pa.  Returns (N, d), Pa/m."""
     dim = x.shape[1]
     total = pair_sum(
-        x, idx, tag, safe_r, lambda pr: gradient_term(pr, p, re), jnp.zeros_like(x)
+        x,
+        idx,
+        tag,
+        safe_r,
+        lambda pr: gradient_term(pr, p, re),
+        jnp.zeros_like(x[: idx.shape[0]]),
     )
     return (dim / ref.n0_grad) * total
 
@@ -196,10 +209,10 @@ def laplacian(
     dim = x.shape[1]
 
     def term(pr):
-        return laplacian_term(pr, u[pr.j] - u, re)
+        return laplacian_term(pr, u[pr.j] - pr.own(u), re)
 
     return (2.0 * dim / (ref.lambda0 * ref.n0)) * pair_sum(
-        x, idx, tag, safe_r, term, jnp.zeros_like(u)
+        x, idx, tag, safe_r, term, jnp.zeros_like(u[: idx.shape[0]])
     )
 
 

@@ -117,7 +117,7 @@ def mass_properties(
     return total, com, inertia
 
 
-def project(
+def loads(
     bodies: Bodies,
     body_id: Array,
     m: Array,
@@ -127,38 +127,69 @@ def project(
     dt: float,
     planar: bool,
 ):
-    """The passively-moving-solid step, eqs. (13)-(15).
+    """F and N on each body from its particles' momentum change, (13), (14).
 
     body_id: (M,) body of each body particle; m: (M,) particle mass, kg;
     offsets: (M, 3) body-frame position of each particle relative to its
     centre of mass; v_old, v_hat: (M, 3) particle velocities before and after
-    the fluid step. F and N (13)(14) use r_i^k - r_g^k = R(q^k) offset.
-    Returns (bodies at k+1, F (B, 3), N (B, 3), particle positions (M, 3) and
-    velocities (M, 3) at k+1). The particles are placed rigidly,
-    r_i^{k+1} = r_g^{k+1} + R(q^{k+1}) offset, and (15) is evaluated with
-    these new arms, so that the particles carry exactly the body's momentum
-    and angular momentum. ``planar`` keeps 2D bodies in the x-y plane.
+    the fluid step. The arms are r_i^k - r_g^k = R(q^k) offset. Returns
+    (F (B, 3), N (B, 3)), N and N m (per metre of depth in 2D); F includes the
+    weight, since the fluid step applied g to the body's particles.
     """
     nb = bodies.x.shape[0]
-    rot = jax.vmap(rotate)
-    r_rel = rot(bodies.q[body_id], offsets)
+    r_rel = jax.vmap(rotate)(bodies.q[body_id], offsets)
     dp = m[:, None] * (v_hat - v_old) / dt
     force = jax.ops.segment_sum(dp, body_id, nb)  # (13)
     torque = jax.ops.segment_sum(jnp.cross(r_rel, dp), body_id, nb)  # (14)
     if planar:
         force = force.at[:, 2].set(0.0)
         torque = torque.at[:, :2].set(0.0)
+    return force, torque
+
+
+def move(
+    bodies: Bodies,
+    force: Array,
+    torque: Array,
+    body_id: Array,
+    offsets: Array,
+    dt: float,
+    held: Array | None = None,
+):
+    """Advance the bodies by (11), (12) and place their particles by (15).
+
+    held: (B,) bool (optional): these bodies stay where they are with zero
+    velocity (held by their bearings, ``bearings.py``). Returns (bodies at
+    k+1, particle positions (M, 3) and velocities (M, 3) at k+1). The
+    particles are placed rigidly, r_i^{k+1} = r_g^{k+1} + R(q^{k+1}) offset,
+    and (15) is evaluated with these new arms, so that the particles carry
+    exactly the body's momentum and angular momentum.
+    """
     v_new = bodies.v + dt * force / bodies.mass[:, None]  # (11)
     ang = bodies.angular_momentum + dt * torque  # (12), conservative form
     q_new, omega_new = jax.vmap(_advance_rotation, in_axes=(0, 0, 0, 0, None))(
         bodies.q, bodies.omega, ang, bodies.inertia, dt
     )
     x_new = bodies.x + 0.5 * dt * (bodies.v + v_new)
+    if held is not None:
+        keep = held[:, None]
+        x_new = jnp.where(keep, bodies.x, x_new)
+        q_new = jnp.where(keep, bodies.q, q_new)
+        v_new = jnp.where(keep, 0.0, v_new)
+        omega_new = jnp.where(keep, 0.0, omega_new)
     new = dataclasses.replace(bodies, x=x_new, q=q_new, v=v_new, omega=omega_new)
-    arm = rot(q_new[body_id], offsets)
+    arm = jax.vmap(rotate)(q_new[body_id], offsets)
     x_particles = x_new[body_id] + arm
     v_particles = v_new[body_id] + jnp.cross(omega_new[body_id], arm)  # (15)
-    return new, force, torque, x_particles, v_particles
+    return new, x_particles, v_particles
+
+
+def project(bodies, body_id, m, offsets, v_old, v_hat, dt, planar, held=None):
+    """The whole passively-moving-solid step, (13)-(15): ``loads`` then
+    ``move``. Returns (bodies at k+1, F, N, particle positions, velocities)."""
+    force, torque = loads(bodies, body_id, m, offsets, v_old, v_hat, dt, planar)
+    new, xp, vp = move(bodies, force, torque, body_id, offsets, dt, held)
+    return new, force, torque, xp, vp
 
 
 def _advance_rotation(q, omega, ang, inertia_body, dt):

@@ -47,6 +47,7 @@ class Simulation:
     nbr: NeighborList | None = None
     extra_capacity: int = 0
     reallocations: int = 0
+    settled: bool = False
 
     @classmethod
     def from_config(cls, cfg: Config) -> Simulation:
@@ -68,15 +69,27 @@ class Simulation:
         )
         save_every = round(cfg.time.save_dt / params.dt)
         n_frames = round(cfg.time.t_end / cfg.time.save_dt)
-        densities = tuple(b.density for b in cfg.scene.bodies)
+        supports = [(np.nan, np.nan)] * len(cfg.scene.bodies)
+        alpha = 1.0
+        if cfg.bridge.enabled:
+            b = cfg.bridge
+            supports.append((b.bearing_capacity, b.shear_capacity))
+            alpha = params.dt / (b.filter_time + params.dt)
         state = fluid.initial_state(
-            sp, densities, cfg.numerics.l0, jnp.dtype(cfg.numerics.dtype)
+            sp,
+            sp.densities,
+            cfg.numerics.l0,
+            jnp.dtype(cfg.numerics.dtype),
+            supports,
+            cfg.physics.g,
+            alpha,
         )
         return cls(cfg, sp, params, neighbours, save_every, n_frames, state)
 
     def restore(self, frame: dict, step: int) -> None:
         """Continue from a saved frame (x, v, p, n arrays, and body_x, body_q,
-        body_v, body_omega where there are bodies) taken at ``step``."""
+        body_v, body_omega, body_held, body_failed_step, body_peak_uplift,
+        body_peak_horizontal where there are bodies) taken at ``step``."""
         dtype = self.state.particles.x.dtype
         pt = dataclasses.replace(
             self.state.particles,
@@ -95,6 +108,19 @@ class Simulation:
                 },
             )
             state = dataclasses.replace(state, bodies=b)
+        if "body_held" in frame:
+            br = state.bearings
+            br = dataclasses.replace(
+                br,
+                held=jnp.asarray(frame["body_held"], bool),
+                failed_step=jnp.asarray(frame["body_failed_step"], jnp.int32),
+                peak_uplift=jnp.asarray(frame["body_peak_uplift"], br.capacity.dtype),
+                peak_horizontal=jnp.asarray(
+                    frame["body_peak_horizontal"], br.capacity.dtype
+                ),
+                load=jnp.asarray(frame["body_load"], br.capacity.dtype),
+            )
+            state = dataclasses.replace(state, bearings=br)
         self.state = state
         self.nbr = None
 
@@ -115,24 +141,32 @@ class Simulation:
         return self._chunk
 
     def _make_chunk(self):
-        step = fluid.make_step(self.params, self.neighbours)
+        step = fluid.make_step(self.params, self.neighbours, self.particles.tag)
         neighbours, save_every, length = (
             self.neighbours,
             self.save_every,
             self.cfg.time.frames_per_chunk,
         )
 
+        def one_step(carry, _):
+            state, nbr = step(*carry)
+            return (state, nbr), (state.force, state.torque)
+
         def advance_frame(carry):
             state, nbr = carry
             nbr = neighbours.rebuild(state.particles.x, nbr)
-            return lax.scan(
-                lambda c, _: (step(*c), None), (state, nbr), None, length=save_every
-            )[0]
+            carry, (force, torque) = lax.scan(
+                one_step, (state, nbr), None, length=save_every
+            )
+            return carry, (force.mean(0), torque.mean(0))
 
         def chunk(state: State, nbr: NeighborList, count):
+            def skip(carry):
+                return carry, (carry[0].force, carry[0].torque)
+
             def one(carry, k):
-                carry = lax.cond(k < count, advance_frame, lambda c: c, carry)
-                frame = _frame(carry[0])
+                carry, loads = lax.cond(k < count, advance_frame, skip, carry)
+                frame = _frame(carry[0], loads=loads)
                 return carry, frame
 
             (state, nbr), frames = lax.scan(one, (state, nbr), jnp.arange(length))
@@ -153,6 +187,8 @@ class Simulation:
             self.nbr = self.neighbours.allocate(
                 self.state.particles.x, self.extra_capacity
             )
+        if int(self.state.step) == 0 and self.cfg.time.settle > 0 and not self.settled:
+            self.settle()
         if int(self.state.step) == 0:
             pt = fluid.with_pressure(self.state.particles, self.nbr, self.params)
             self.state = dataclasses.replace(self.state, particles=pt)
@@ -217,6 +253,60 @@ class Simulation:
             "neighbour_capacity": int(self.nbr.idx.shape[1]),
         }
 
+    def settle(self) -> None:
+        """Damped relaxation before t = 0: ``time.settle`` seconds of steps
+        after each of which the fluid velocities lose ``time.settle_damping``
+        of themselves, with every body held; then the clock, the bodies'
+        bearings and their peak loads are reset to the initial ones. The
+        neighbour list is rebuilt every ``save_every`` steps as in a run."""
+        tm = self.cfg.time
+        n_frames = max(1, round(tm.settle / (self.save_every * self.params.dt)))
+        step = fluid.make_step(self.params, self.neighbours, self.particles.tag)
+        keep = 1.0 - tm.settle_damping
+        fluid_rows = jnp.asarray(self.particles.tag == Tag.FLUID)[:, None]
+        neighbours, save_every = self.neighbours, self.save_every
+
+        def damped(carry, _):
+            state, nbr = step(*carry)
+            pt = state.particles
+            v = jnp.where(fluid_rows, pt.v * keep, pt.v)
+            return (
+                dataclasses.replace(state, particles=dataclasses.replace(pt, v=v)),
+                nbr,
+            ), None
+
+        @jax.jit
+        def frame(state, nbr):
+            nbr = neighbours.rebuild(state.particles.x, nbr)
+            return lax.scan(damped, (state, nbr), None, length=save_every)[0]
+
+        start = self.state
+        held = dataclasses.replace(
+            start.bearings, held=jnp.ones_like(start.bearings.held)
+        )
+        state, nbr = dataclasses.replace(start, bearings=held), self.nbr
+        for _ in range(n_frames):
+            state, nbr = frame(state, nbr)
+            if overflowed(nbr):
+                self.extra_capacity += max(4, nbr.idx.shape[1] // 4)
+                self.reallocations += 1
+                nbr = self.neighbours.allocate(state.particles.x, self.extra_capacity)
+        if int(state.error):
+            raise SimulationError(
+                "the damped settling before t = 0 became unphysical "
+                f"(error flags {Error(int(state.error))!r}): lower the time step or time.settle_damping"
+            )
+        self.state = dataclasses.replace(
+            state,
+            step=start.step,
+            bearings=start.bearings,
+            error_step=start.error_step,
+            force=start.force,
+            torque=start.torque,
+        )
+        self.nbr = self.neighbours.allocate(self.state.particles.x, self.extra_capacity)
+        self.settled = True
+
     def run_to_arrays(self, progress: bool = False) -> tuple[Frame, dict]:
         """Run to t_end keeping every frame in memory: returns (frames, stats),
         frames with a leading axis F and a time axis ``t`` (s)."""
@@ -274,14 +364,24 @@ class Simulation:
         )
 
 
-def _frame(s: State, lead: int | None = None) -> dict:
-    """The saved fields of a state, with a leading frame axis of ``lead``."""
+def _frame(s: State, lead: int | None = None, loads=None) -> dict:
+    """The saved fields of a state, with a leading frame axis of ``lead``.
+    ``loads``: (F, N) of the bodies averaged over the steps since the last
+    frame (default: those of the last step)."""
     pt = s.particles
     out = {"x": pt.x, "v": pt.v, "p": pt.p, "n": pt.n, "step": s.step}
     out.update(error=s.error, error_step=s.error_step)
-    b = s.bodies
+    b, br = s.bodies, s.bearings
     out.update(body_x=b.x, body_q=b.q, body_v=b.v, body_omega=b.omega)
-    out.update(body_force=s.force, body_torque=s.torque)
+    force, torque = loads if loads is not None else (s.force, s.torque)
+    out.update(body_force=force, body_torque=torque)
+    out.update(
+        body_held=br.held,
+        body_failed_step=br.failed_step,
+        body_peak_uplift=br.peak_uplift,
+        body_peak_horizontal=br.peak_horizontal,
+        body_load=br.load,
+    )
     if lead is not None:
         out = {k: jnp.broadcast_to(v, (lead, *jnp.shape(v))) for k, v in out.items()}
     return out
@@ -289,7 +389,7 @@ def _frame(s: State, lead: int | None = None) -> dict:
 
 def run_steps(sim: Simulation, n_steps: int) -> State:
     """Advance ``n_steps`` one jitted step at a time (reference for tests)."""
-    step = jax.jit(fluid.make_step(sim.params, sim.neighbours))
+    step = jax.jit(fluid.make_step(sim.params, sim.neighbours, sim.particles.tag))
     state, nbr = sim.state, sim.nbr
     if nbr is None:
         nbr = sim.neighbours.allocate(state.particles.x, sim.extra_capacity)

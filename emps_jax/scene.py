@@ -17,6 +17,7 @@ import math
 import numpy as np
 from scipy import ndimage
 
+from . import bridge
 from .config import Config, ConfigError
 from .state import Tag
 
@@ -26,7 +27,9 @@ class SceneParticles:
     """x: (N, d) m; tag: (N,) int8; domain_lo, domain_hi: (d,) m, the box that
     particles must stay in; fluid_height: m, the tallest fluid column above
     the floor (for u_max); body: (N,) int32, the rigid body of each particle
-    (-1 for none), in the order of ``scene.bodies``."""
+    (-1 for none), in the order of ``scene.bodies`` and then the bridge's
+    superstructure; densities: kg/m^3 of each body (the superstructure's from
+    its mass per length and its particle count)."""
 
     x: np.ndarray
     tag: np.ndarray
@@ -34,6 +37,7 @@ class SceneParticles:
     domain_hi: np.ndarray
     fluid_height: float
     body: np.ndarray
+    densities: tuple[float, ...] = ()  # kg/m^3 of each body
 
     @property
     def counts(self) -> dict[str, int]:
@@ -96,7 +100,12 @@ def _cells(size: float, l0: float, where: str) -> int:
 
 
 def build(cfg: Config) -> SceneParticles:
-    """All particles of ``cfg.scene`` at spacing ``cfg.numerics.l0``."""
+    """All particles of ``cfg.scene`` (and ``cfg.bridge``) at spacing
+    ``cfg.numerics.l0``."""
+    shapes = [[b] for b in cfg.scene.bodies]  # each body a union of boxes
+    if cfg.bridge.enabled:
+        shapes.append(bridge.superstructure(cfg))
+    cfg = bridge.expand(cfg)
     s, l0 = cfg.scene, cfg.numerics.l0
     dim = s.dim
     wall_layers = cfg.numerics.wall_layers
@@ -141,13 +150,19 @@ def build(cfg: Config) -> SceneParticles:
         fluid |= _inside(centres, b)
     fluid &= ~solid
     body = np.full(shape, -1, np.int32)
-    for k, b in enumerate(s.bodies):
-        body[_inside(centres, b) & ~solid & (body < 0)] = k
-    for k in range(len(s.bodies)):
+    for k, boxes in enumerate(shapes):
+        for b in boxes:
+            body[_inside(centres, b) & ~solid & (body < 0)] = k
+    for k in range(len(shapes)):
         if not (body == k).any():
+            what = f"scene.bodies[{k}]" if k < len(s.bodies) else "the bridge deck"
             raise ConfigError(
-                f"scene.bodies[{k}] holds no particle at this l0: enlarge it or lower l0"
+                f"{what} holds no particle at this l0: enlarge it or lower l0"
             )
+    densities = [b.density for b in s.bodies]
+    if cfg.bridge.enabled:
+        count = int((body == len(s.bodies)).sum())
+        densities.append(bridge.superstructure_mass(cfg) / (count * l0**dim))
     fluid &= body < 0
     if not fluid.any():
         raise ConfigError(
@@ -172,4 +187,6 @@ def build(cfg: Config) -> SceneParticles:
     headroom = s.headroom if s.headroom > 0 else s.tank[-1]
     domain_hi[-1] = max(domain_hi[-1], inner[-1] * l0 + headroom)
     height = max(b.max[-1] for b in s.fluid)
-    return SceneParticles(x, tag, domain_lo, domain_hi, float(height), ids)
+    return SceneParticles(
+        x, tag, domain_lo, domain_hi, float(height), ids, tuple(densities)
+    )

@@ -11,6 +11,7 @@ import enum
 import jax
 from jax import Array
 
+from .bearings import Bearings
 from .rigid import Bodies
 
 
@@ -82,6 +83,7 @@ class State:
     rebuilds: () int32 neighbour-list rebuilds so far (diagnostic).
     bodies: the B rigid bodies (B may be 0).  members: their particles.
     force, torque: (B, 3) F and N of eqs. (13), (14) in the last step, N, N m.
+    bearings: which bodies are still held, and their peak loads (16).
     """
 
     particles: Particles
@@ -93,3 +95,4 @@ class State:
     members: BodyParticles
     force: Array
     torque: Array
+    bearings: Bearings

@@ -129,3 +129,31 @@ def test_body_without_fluid_falls_freely():
     # the force of (13) is the weight
     mass = float(sim.state.bodies.mass[0])
     np.testing.assert_allclose(frames["body_force"][-1, 0, 1], -mass * 9.81, rtol=1e-12)
+
+
+def test_skipping_dummy_and_wall_rows_changes_nothing_but_dummy_n():
+    """The step evaluates only the rows it needs (moving particles; walls for
+    number density); the full-row step gives the same motion to round-off."""
+    import jax
+
+    from emps_jax import fluid
+    from emps_jax.state import Tag
+
+    sim = tiny()
+    nbr = sim.neighbours.allocate(sim.state.particles.x)
+    fast = jax.jit(fluid.make_step(sim.params, sim.neighbours, sim.particles.tag))
+    full = jax.jit(fluid.make_step(sim.params, sim.neighbours))
+    a = b = (sim.state, nbr)
+    for _ in range(20):
+        a, b = fast(*a), full(*b)
+    moving, walls = fluid.row_counts(sim.particles.tag)
+    assert moving < walls < sim.n_particles  # rows really were skipped
+    for name in ("x", "v", "p"):
+        np.testing.assert_allclose(
+            getattr(a[0].particles, name),
+            getattr(b[0].particles, name),
+            rtol=0,
+            atol=1e-12,
+        )
+    dummy = sim.particles.tag == Tag.DUMMY
+    np.testing.assert_allclose(a[0].particles.n[~dummy], b[0].particles.n[~dummy])

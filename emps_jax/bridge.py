@@ -1,0 +1,283 @@
+"""A parametric I-girder bridge and the dam-break bore that hits it.
+
+The ``[bridge]`` section of a case (``config.Bridge``) becomes boxes on the
+particle lattice: the superstructure (slab over ``girders`` I-girders, each a
+web and a bottom flange; the top flange is merged into the slab) as one rigid
+body, the piers as fixed walls, and the water as a reservoir of height h0
+released over still water of depth h1. Axes: x along the flow, the last axis
+vertical, y (3D) along the bridge. Thicknesses snap to whole particle layers
+(the slab to at least one), every box face to a lattice face, so that the
+particle count of a design is fixed by its layer counts and spacing.
+
+Default numbers (``FULL_SCALE``): a two-lane continuous steel I-girder bridge
+of the kind the 2011 Tohoku tsunami washed away, with typical proportions
+rather than one particular bridge: 5 spans of 30 m; deck 9 m wide with a
+0.25 m reinforced-concrete slab on 4 girders 1.75 m deep (span / 17), 1 m
+overhangs; soffit 2 m above still water 4 m deep; superstructure mass
+10 t per metre of bridge (slab 5.6 t, pavement 1.5 t, steel 2.5 t, railings
+and the rest); piers 2 m thick. ``LAB_SCALE`` is that bridge at 1:50 Froude
+scale (lengths / 50, mass per length / 50^2, forces per length / 50^2, times
+/ sqrt(50)), which ``config.Bridge`` uses as its defaults.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from .config import Block, Bridge, Config, ConfigError
+
+FULL_SCALE = {
+    "deck_width": 9.0,
+    "slab_thickness": 0.25,
+    "girders": 4,
+    "girder_depth": 1.75,
+    "flange_width": 0.4,
+    "overhang": 1.0,
+    "clearance": 2.0,
+    "still_water": 4.0,
+    "mass_per_length": 10000.0,
+    "spans": 5,
+    "span_length": 30.0,
+    "pier_length": 2.0,
+    "pier_width": 2.0,
+}
+
+
+def froude_scaled(full: dict, scale: float) -> dict:
+    """Lengths / scale, mass per length / scale^2 (Froude similarity)."""
+    out = {}
+    for key, value in full.items():
+        if key in ("girders", "spans"):
+            out[key] = value
+        elif key == "mass_per_length":
+            out[key] = value / scale**2
+        else:
+            out[key] = value / scale
+    return out
+
+
+LAB_SCALE = froude_scaled(FULL_SCALE, 50.0)
+
+
+def _face(z: float, l0: float) -> float:
+    """The lattice face (a multiple of l0) nearest to z."""
+    return round(z / l0) * l0
+
+
+def _centred(x: float, layers: int, centre: float, l0: float) -> float:
+    """Lower face of a box ``layers`` l0 wide centred as near to x as the
+    lattice allows, placed mirror-symmetrically about ``centre`` (a lattice
+    face or cell centre) so that a symmetric design stays symmetric."""
+    e = (round(2.0 * (centre - 0.5 * layers * l0) / l0) % 2) / 2.0  # 0 or 1/2
+    s = round((x - centre) / l0, 9)  # exact ties fall the same way on both sides
+    d = math.copysign(math.floor(abs(s) + e + 0.5) - e, s if s != 0 else 1.0)
+    return centre + d * l0 - 0.5 * layers * l0
+
+
+def _layers(thickness: float, l0: float) -> int:
+    return max(1, round(thickness / l0))
+
+
+def soffit(b: Bridge, l0: float) -> float:
+    """Height of the girders' underside above the bed, m, on a lattice face."""
+    return _face(b.still_water + b.clearance, l0)
+
+
+def girder_centres(b: Bridge) -> list[float]:
+    """x of each girder's web centre, m: the outer ones ``overhang`` in from
+    the deck edges, the rest evenly between."""
+    if b.girders == 1:
+        return [b.x + 0.5 * b.deck_width]
+    inner = b.deck_width - 2.0 * b.overhang
+    return [b.x + b.overhang + k * inner / (b.girders - 1) for k in range(b.girders)]
+
+
+def deck_span(cfg: Config) -> tuple[float, float]:
+    """(y_start, y_end) of the superstructure along the bridge axis (3D), m:
+    the bridge centred in the channel, one particle spacing clear of the side
+    walls (an expansion joint) when it spans wall to wall."""
+    b, l0 = cfg.bridge, cfg.numerics.l0
+    width = cfg.scene.tank[1]
+    length = b.spans * b.span_length
+    y0 = _face(0.5 * (width - length), l0)
+    return max(y0, l0), min(y0 + _face(length, l0), width - l0)
+
+
+def _box(lo: list[float], hi: list[float], density: float = 0.0) -> Block:
+    return Block(tuple(lo), tuple(hi), density)
+
+
+def superstructure(cfg: Config) -> list[Block]:
+    """The slab and girders as boxes (their union is one rigid body)."""
+    b, l0, dim = cfg.bridge, cfg.numerics.l0, cfg.scene.dim
+    z_s = soffit(b, l0)
+    z_slab = z_s + _face(b.girder_depth, l0)
+    z_top = z_slab + _layers(b.slab_thickness, l0) * l0
+    across = [deck_span(cfg)] if dim == 3 else []
+
+    def box(x0, x1, z0, z1):
+        lo = [x0] + [a for a, _ in across] + [z0]
+        hi = [x1] + [c for _, c in across] + [z1]
+        return _box(lo, hi)
+
+    x0, x1 = _face(b.x, l0), _face(b.x + b.deck_width, l0)
+    boxes = [box(x0, x1, z_slab, z_top)]
+    web = b.web_layers * l0
+    # the flange overhangs the web by whole layers on both sides
+    wing = max(0, round((b.flange_width - web) / (2 * l0))) * l0
+    z_flange = z_s + b.flange_layers * l0
+    for xc in girder_centres(b):
+        left = _centred(xc, b.web_layers, 0.5 * (x0 + x1), l0)
+        boxes.append(box(left, left + web, z_flange, z_slab))
+        boxes.append(box(left - wing, left + web + wing, z_s, z_flange))
+    return boxes
+
+
+def piers(cfg: Config) -> list[Block]:
+    """Fixed wall boxes from the bed to the soffit under the deck centre: in
+    3D one at each interior support and, when the bridge does not reach the
+    side walls, at both ends (else the walls are its abutments); in 2D one
+    wall across the channel."""
+    b, l0, dim = cfg.bridge, cfg.numerics.l0, cfg.scene.dim
+    if not b.pier:
+        return []
+    xc = 0.5 * (_face(b.x, l0) + _face(b.x + b.deck_width, l0))
+    x0 = _centred(xc, _layers(b.pier_length, l0), xc, l0)
+    x1 = x0 + _layers(b.pier_length, l0) * l0
+    top = soffit(b, l0)
+    if dim == 2:
+        return [_box([x0, -l0], [x1, top])]
+    y_start, y_end = deck_span(cfg)
+    supports = [y_start + k * b.span_length for k in range(1, b.spans)]
+    width = cfg.scene.tank[1]
+    if y_start > 2 * l0:
+        supports = [y_start + 0.5 * b.pier_width, *supports]
+    if y_end < width - 2 * l0:
+        supports = [*supports, y_end - 0.5 * b.pier_width]
+    out = []
+    for yc in supports:
+        y0 = _face(yc - 0.5 * b.pier_width, l0)
+        out.append(_box([x0, y0, -l0], [x1, y0 + _face(b.pier_width, l0), top]))
+    return out
+
+
+def water(cfg: Config) -> list[Block]:
+    """The reservoir [0, reservoir_length] x [0, h0] and the still water
+    downstream of it (depth h1, omitted on a dry bed)."""
+    b, s = cfg.bridge, cfg.scene
+    across_lo = [0.0] * (s.dim - 2)
+    across_hi = list(s.tank[1:-1])
+    out = []
+    if b.reservoir_length > 0 and b.reservoir_height > 0:
+        out.append(
+            _box(
+                [0.0, *across_lo, 0.0],
+                [b.reservoir_length, *across_hi, b.reservoir_height],
+            )
+        )
+    if b.still_water > 0:
+        out.append(
+            _box(
+                [b.reservoir_length, *across_lo, 0.0],
+                [s.tank[0], *across_hi, b.still_water],
+            )
+        )
+    return out
+
+
+def expand(cfg: Config) -> Config:
+    """The configuration with the bridge's water added to ``scene.fluid`` and
+    its piers to ``scene.obstacles`` (the superstructure is added by
+    ``scene.build`` as the last body). Unchanged when the bridge is off."""
+    if not cfg.bridge.enabled:
+        return cfg
+    s = cfg.scene
+    scene = dataclasses.replace(
+        s,
+        fluid=(*s.fluid, *water(cfg)),
+        obstacles=(*s.obstacles, *piers(cfg)),
+    )
+    return dataclasses.replace(cfg, scene=scene)
+
+
+def superstructure_mass(cfg: Config) -> float:
+    """Mass of the superstructure, kg (per metre of bridge in 2D)."""
+    b = cfg.bridge
+    if cfg.scene.dim == 2:
+        return b.mass_per_length
+    y0, y1 = deck_span(cfg)
+    return b.mass_per_length * (y1 - y0)
+
+
+def validate(cfg: Config) -> None:
+    """Reject a bridge that cannot be built, naming the key and value."""
+    b, s, l0 = cfg.bridge, cfg.scene, cfg.numerics.l0
+    if not b.enabled:
+        return
+    for key in (
+        "deck_width",
+        "slab_thickness",
+        "girder_depth",
+        "flange_width",
+        "span_length",
+        "pier_length",
+        "pier_width",
+        "mass_per_length",
+    ):
+        if not getattr(b, key) > 0:
+            raise ConfigError(f"bridge.{key} must be positive, got {getattr(b, key)}")
+    for key in ("girders", "flange_layers", "web_layers", "spans"):
+        if getattr(b, key) < 1:
+            raise ConfigError(f"bridge.{key} must be >= 1, got {getattr(b, key)}")
+    for key in (
+        "reservoir_length",
+        "reservoir_height",
+        "still_water",
+        "bearing_capacity",
+        "shear_capacity",
+        "filter_time",
+    ):
+        if getattr(b, key) < 0:
+            raise ConfigError(f"bridge.{key} must be >= 0, got {getattr(b, key)}")
+    if not 0 <= b.overhang < 0.5 * b.deck_width:
+        raise ConfigError(
+            f"bridge.overhang = {b.overhang} m must be in [0, deck_width / 2 = {0.5 * b.deck_width} m)"
+        )
+    if b.x < b.reservoir_length or b.x + b.deck_width > s.tank[0]:
+        raise ConfigError(
+            f"bridge.x = {b.x} m puts the deck ({b.x}..{b.x + b.deck_width} m) outside the "
+            f"channel downstream of the reservoir ({b.reservoir_length}..{s.tank[0]} m): "
+            "move it or lengthen scene.tank[0]"
+        )
+    if b.reservoir_length >= s.tank[0]:
+        raise ConfigError(
+            f"bridge.reservoir_length = {b.reservoir_length} m fills the tank (scene.tank[0] = {s.tank[0]} m)"
+        )
+    z_s = soffit(b, l0)
+    if z_s < l0:
+        raise ConfigError(
+            f"bridge soffit at {z_s} m (still_water + clearance) is below the bed: raise bridge.clearance"
+        )
+    if b.girder_depth < (b.flange_layers + 1) * l0:
+        raise ConfigError(
+            f"bridge.girder_depth = {b.girder_depth} m leaves no web above {b.flange_layers} "
+            f"flange layer(s) at l0 = {l0} m: deepen the girder or lower l0"
+        )
+    top = z_s + _face(b.girder_depth, l0) + _layers(b.slab_thickness, l0) * l0
+    if top >= s.tank[-1] + max(s.headroom, 0.0):
+        raise ConfigError(
+            f"the deck top at {top:.4g} m is above the tank ({s.tank[-1]} m) and its headroom: "
+            "raise scene.tank or scene.headroom"
+        )
+    if b.deck_width - 2 * b.overhang < b.girders * b.web_layers * l0 and b.girders > 1:
+        raise ConfigError(
+            f"bridge: {b.girders} girders do not fit between the overhangs at l0 = {l0} m"
+        )
+    if s.dim == 3:
+        length = b.spans * b.span_length
+        if length > s.tank[1] + 1e-9:
+            raise ConfigError(
+                f"bridge: {b.spans} spans of {b.span_length} m = {length} m do not fit the channel "
+                f"width scene.tank[1] = {s.tank[1]} m"
+            )

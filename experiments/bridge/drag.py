@@ -1,0 +1,125 @@
+"""A held deck in the quasi-steady phase of a bore: drag against the Japanese
+highway-bridge specification, uplift against hydrostatics.
+
+The deck of bridge_section_2d is held (F_d = inf) in a bore that submerges
+it. Over the quasi-steady window (from 0.15 s after the bore reaches the
+gauge, 0.25 s long, before the reflections return) the mean horizontal force
+is compared with 1/2 rho C_d u^2 D_w, C_d = 2.1 - 0.1 B/D (1 <= B/D < 8, JRA),
+u and the flow depth h measured at a gauge 0.25 m upstream of the deck, D_w =
+min(D, h - soffit) the wetted depth of the deck face. The mean vertical fluid
+force is set beside the buoyancy of the deck's particles below h (the single-
+phase solver floods the chambers between the girders, so no trapped air) and
+the lift coefficient it implies, C_L = (F_z - rho g V_w) / (1/2 rho u^2 B).
+
+    python experiments/bridge/drag.py [--set KEY=VALUE ...]
+
+Writes results/drag.json and drag.png here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from emps_jax import analysis, bridge, config  # noqa: E402
+from emps_jax.rollout import Simulation  # noqa: E402
+
+HERE = Path(__file__).parent
+DEFAULT = [
+    "bridge.reservoir_height=0.3",
+    "bridge.bearing_capacity=inf",
+    "time.t_end=1.0",
+    "time.save_dt=0.005",
+]
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--set", action="append", default=[])
+    args = parser.parse_args(argv)
+    cfg = config.load("bridge_section_2d", DEFAULT + args.set)
+    sim = Simulation.from_config(cfg)
+    frames, stats = sim.run_to_arrays(progress=True)
+    b, l0, g, rho = cfg.bridge, cfg.numerics.l0, cfg.physics.g, cfg.physics.rho0
+    tag, t = sim.particles.tag, frames["t"]
+    x_gauge = b.x - 0.25
+    hu = np.array(
+        [
+            analysis.gauge(x, v, tag, x_gauge, l0)
+            for x, v in zip(frames["x"], frames["v"], strict=True)
+        ]
+    )
+    bore = analysis.dam_break_bore(b.reservoir_height, b.still_water, g)
+    arrived = hu[:, 0] > b.still_water + 0.5 * (bore["h_m"] - b.still_water)
+    t_arrive = float(t[np.argmax(arrived)])
+    window = (t >= t_arrive + 0.15) & (t <= t_arrive + 0.4)
+    h, u = hu[window, 0].mean(), hu[window, 1].mean()
+    z_s = bridge.soffit(b, l0)
+    deck = sim.particles.x[sim.particles.body == 0]
+    depth = deck[:, 1].max() + 0.5 * l0 - z_s
+    wetted = float(np.clip(h - z_s, 0.0, depth))
+    cd = analysis.drag_coefficient_jra(b.deck_width, depth)
+    f_est = 0.5 * rho * cd * u * u * wetted
+    mass = float(sim.state.bodies.mass[0])
+    fx = frames["body_force"][:, 0, 0]
+    fz_fluid = frames["body_force"][:, 0, 1] + mass * g
+    fx_mean, fz_mean = float(fx[window].mean()), float(fz_fluid[window].mean())
+    v_wet = float(np.sum(deck[:, 1] < h)) * l0**2
+    buoyancy = rho * g * v_wet
+    c_l = (fz_mean - buoyancy) / (0.5 * rho * u * u * b.deck_width)
+    result = {
+        "settings": DEFAULT + args.set,
+        "bore_stoker": bore,
+        "t_arrive_s": t_arrive,
+        "window_s": [t_arrive + 0.15, t_arrive + 0.4],
+        "gauge_x_m": x_gauge,
+        "u_m_s": float(u),
+        "h_m": float(h),
+        "deck_B_m": b.deck_width,
+        "deck_D_m": float(depth),
+        "wetted_depth_m": wetted,
+        "C_d_JRA": cd,
+        "F_x_mean_N_per_m": fx_mean,
+        "F_x_JRA_N_per_m": f_est,
+        "ratio_F_x_sim_over_JRA": fx_mean / f_est if f_est > 0 else None,
+        "F_z_fluid_mean_N_per_m": fz_mean,
+        "buoyancy_of_wetted_particles_N_per_m": buoyancy,
+        "implied_C_L": float(c_l),
+        "weight_N_per_m": mass * g,
+        "particles": sim.n_particles,
+        "wall_s": stats["wall_s"],
+    }
+    out = HERE / "results"
+    out.mkdir(exist_ok=True)
+    (out / "drag.json").write_text(json.dumps(result, indent=2))
+    print(json.dumps(result, indent=2))
+    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True, dpi=110)
+    axes[0].plot(t, fx, lw=0.8, label="F_x (frame means)")
+    axes[0].axhline(
+        f_est, color="tab:red", ls="--", lw=1, label="1/2 rho C_d u^2 D_w (JRA)"
+    )
+    axes[0].axhline(fx_mean, color="k", lw=1, label="window mean")
+    axes[0].set_ylabel("F_x (N/m)")
+    axes[0].legend(fontsize=7)
+    axes[1].plot(t, hu[:, 0], lw=0.8, label="depth at gauge (m)")
+    axes[1].plot(t, hu[:, 1] / 10, lw=0.8, label="u at gauge / 10 (m/s)")
+    axes[1].axhline(z_s, color="0.5", ls=":", lw=1, label="soffit")
+    axes[1].set_xlabel("t (s)")
+    axes[1].legend(fontsize=7)
+    for ax in axes:
+        ax.axvspan(*result["window_s"], color="0.9")
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "drag.png")
+    print(f"wrote {out / 'drag.json'} and drag.png")
+
+
+if __name__ == "__main__":
+    main()

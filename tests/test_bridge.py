@@ -1,0 +1,176 @@
+"""The parametric bridge, the bearings (16) and their whole-case checks."""
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from emps_jax import bearings, bridge, config, scene
+from emps_jax.config import ConfigError
+from emps_jax.rollout import Simulation
+from emps_jax.state import Tag
+
+
+def section(*extra):
+    return config.load("bridge_section_2d", list(extra))
+
+
+def test_section_geometry_is_slab_over_girders_with_the_given_mass():
+    cfg = section()
+    b, l0 = cfg.bridge, cfg.numerics.l0
+    sp = scene.build(cfg)
+    deck = sp.x[sp.body == 0]
+    slab = round(b.deck_width / l0)
+    web = round(b.girder_depth / l0) - b.flange_layers
+    flange = 1 + 2 * round((b.flange_width - l0) / (2 * l0))
+    assert len(deck) == slab + b.girders * (web + flange * b.flange_layers)
+    z_s = bridge.soffit(b, l0)
+    assert deck[:, 1].min() == pytest.approx(z_s + 0.5 * l0)
+    assert np.isclose(z_s, b.still_water + b.clearance)
+    mass = sp.densities[0] * len(deck) * l0**2
+    assert mass == pytest.approx(b.mass_per_length)
+    # symmetric about the deck centre
+    centre = b.x + 0.5 * b.deck_width
+    np.testing.assert_allclose(
+        np.sort(deck[:, 0] - centre), np.sort(centre - deck[:, 0]), atol=1e-12
+    )
+    assert not np.any(sp.tag[sp.body == 0] != Tag.RIGID)
+
+
+@pytest.mark.parametrize(
+    ("channel", "n_piers", "length"), [(0.6, 2, 0.58), (0.7, 4, 0.6)]
+)
+def test_3d_bridge_has_a_pier_at_each_support(channel, n_piers, length):
+    """Wall to wall (one l0 joint at each end), the side walls are the
+    abutments; in a wider channel the ends get piers too."""
+    cfg = config.load(
+        "bridge_section_2d",
+        [
+            "scene.dim=3",
+            f"scene.tank=[1.6, {channel}, 0.3]",
+            "bridge.spans=3",
+            "bridge.span_length=0.2",
+            "bridge.pier=true",
+            "bridge.pier_width=0.02",
+            "bridge.x=1.0",
+            "numerics.l0=0.01",
+        ],
+    )
+    assert len(bridge.piers(cfg)) == n_piers
+    y0, y1 = bridge.deck_span(cfg)
+    assert y1 - y0 == pytest.approx(length, abs=1e-9)
+    assert bridge.superstructure_mass(cfg) == pytest.approx(
+        cfg.bridge.mass_per_length * length
+    )
+    sp = scene.build(cfg)
+    assert np.sum(sp.body == 0) > 0
+
+
+@pytest.mark.parametrize(
+    ("override", "words"),
+    [
+        ("bridge.overhang=0.2", "bridge.overhang"),
+        ("bridge.clearance=-0.2", "below the bed"),
+        ("bridge.x=0.3", "bridge.x"),
+        ("bridge.girder_depth=0.004", "bridge.girder_depth"),
+        ("bridge.girders=0", "bridge.girders"),
+        ("bridge.wave=3", "unknown key bridge.wave"),
+    ],
+)
+def test_impossible_bridges_are_refused_by_name(override, words):
+    with pytest.raises(ConfigError, match=words.replace(".", r"\.")):
+        section(override)
+
+
+def test_bearing_rule_16_holds_until_uplift_exceeds_capacity_then_stays_failed():
+    b = bearings.Bearings.create([10.0, 10.0], [np.inf, 5.0], [True, True])
+    loads = [(-3.0, 9.9), (0.0, 10.0), (0.0, 10.5), (0.0, 0.0)]
+    held, failed = [], []
+    for k, (fx, fz) in enumerate(loads):
+        force = jnp.array([[fx, 0.0, fz], [6.0 * (k == 0), 0.0, 0.0]])
+        b = bearings.update(b, force, jnp.int32(k), dim=3)
+        held.append(np.asarray(b.held).tolist())
+        failed.append(np.asarray(b.failed_step).tolist())
+    # body 0 fails on uplift at the third step (10.5 > 10), never before
+    assert [h[0] for h in held] == [True, True, False, False]
+    assert failed[-1][0] == 3
+    # body 1 fails in shear at the first step (|F_h| = 6 > 5) and stays failed
+    assert [h[1] for h in held] == [False] * 4
+    assert failed[-1][1] == 1
+    assert float(b.peak_uplift[0]) == 10.5  # the failing step's load counts
+    assert float(b.peak_horizontal[0]) == 3.0
+
+
+def _submerged():
+    return section(
+        "scene.tank=[0.4, 0.26]",
+        "bridge.x=0.11",
+        "bridge.reservoir_length=0.0",
+        "bridge.still_water=0.2",
+        "bridge.clearance=-0.12",
+        "bridge.bearing_capacity=inf",
+        "time.settle=0.5",
+        "time.settle_damping=0.003",
+        "time.t_end=1.0",
+        "time.save_dt=0.02",
+    )
+
+
+def test_held_submerged_deck_carries_its_buoyancy():
+    """Archimedes: the fluid's vertical force on a held, fully submerged deck
+    is rho g V, V = (body particles) l0^2, averaged over 0.8 s after a damped
+    settling of the still water (0.5 s before t = 0); the self-weight (also in
+    F of (13)) is taken out separately. Frame means scatter by about 10 %."""
+    sim = Simulation.from_config(_submerged())
+    frames, _ = sim.run_to_arrays()
+    assert bool(frames["body_held"][-1, 0])  # never released
+    mass = float(sim.state.bodies.mass[0])
+    g, rho = sim.cfg.physics.g, sim.cfg.physics.rho0
+    fluid_force = frames["body_force"][:, 0, 1] + mass * g
+    late = frames["t"] >= 0.2
+    volume = int(np.sum(sim.particles.body == 0)) * sim.params.l0**2
+    archimedes = rho * g * volume
+    measured = float(fluid_force[late].mean())
+    error = measured / archimedes - 1
+    print(
+        f"submerged deck: fluid force {measured:.4g} N/m, rho g V = {archimedes:.4g} N/m, "
+        f"error {100 * error:+.1f} % (frame scatter {100 * np.std(fluid_force[late]) / archimedes:.0f} %); "
+        f"weight {mass * g:.4g} N/m"
+    )
+    assert abs(error) < 0.05
+    # the deck did not move
+    np.testing.assert_array_equal(frames["body_x"][-1], frames["body_x"][0])
+
+
+def test_deck_fails_exactly_when_capacity_is_below_the_peak_uplift():
+    """(16) swept across one wave: the held run's peak F_v decides. A small
+    bore on a coarse section; the runs share one compiled chunk."""
+    cfg = section(
+        "numerics.l0=0.008",
+        "scene.tank=[1.2, 0.3]",
+        "bridge.reservoir_length=0.4",
+        "bridge.x=0.7",
+        "bridge.reservoir_height=0.26",
+        "bridge.bearing_capacity=inf",
+        "time.t_end=0.6",
+        "time.save_dt=0.02",
+        "time.frames_per_chunk=10",
+    )
+    sim = Simulation.from_config(cfg)
+    start = sim.state
+    sim.run(progress=False)
+    peak = float(sim.state.bearings.peak_uplift[0])
+    weight = float(sim.state.bodies.mass[0]) * cfg.physics.g
+    print(f"peak uplift of the held deck {peak:.4g} N/m = {peak / weight:+.3f} W")
+    assert bool(sim.state.bearings.held[0])
+    assert peak > -weight  # the wave did lift: F_v rose above the dead weight
+    outcome = {}
+    for factor in (0.999, 1.001):
+        cap = peak - (1 - factor) * abs(peak)
+        br = dataclasses.replace(start.bearings, capacity=jnp.array([cap]))
+        sim.state, sim.nbr = dataclasses.replace(start, bearings=br), None
+        sim.run(progress=False)
+        outcome[factor] = int(sim.state.bearings.failed_step[0])
+    assert outcome[0.999] > 0  # F_d just below the peak: fails
+    assert outcome[1.001] == -1  # F_d just above: held to the end
