@@ -1,0 +1,626 @@
+"""Differentiable design studies: bearing loads as functions of girder geometry.
+
+The whole rollout of a held bridge deck is one JAX function of a pytree of
+geometry parameters (``Design``), so that ``jax.grad`` and ``jax.jvp`` give
+the sensitivity of the peak uplift on the bearings to the girder's shape.
+
+Design family. The particles of one lattice design (``scene.build`` of the
+configuration) are kept, with their count and masses, and moved smoothly
+(affinely) with the parameters (``DesignFamily.positions``):
+
+* the whole deck moves vertically with the soffit clearance;
+* the web particles of each girder are stretched vertically between the top
+  of the bottom flange and the slab's underside with the girder depth (the
+  flange keeps its thickness, the slab rides on the webs);
+* each girder's web and flange move horizontally with the overhang (the
+  outer girders ``overhang`` in from the deck edges, the rest evenly between,
+  as in ``bridge.girder_centres``).
+
+At the lattice design's own parameters the particles are exactly those of
+``scene.build``. The superstructure's mass is held by construction (each
+particle keeps its mass: the same weight and, for a stretch, the same steel),
+while its centre of mass, inertia and body-frame offsets are recomputed in
+JAX from the moved particles (``mass_properties``, as ``rigid.mass_properties``
+and ``fluid.initial_state`` do in NumPy).
+
+Rollout. ``rollout(design, state0, nbr0, setup)`` applies the design to a
+state (``DesignFamily.apply``: the deck's particles, bodies and members; the
+bearings reset with an infinite capacity, so the deck is held throughout),
+then advances ``setup.n_steps`` steps of ``fluid.make_step`` in chunks of
+``setup.chunk_steps``: the neighbour list is rebuilt at the start of each
+chunk from ``lax.stop_gradient`` positions (indices are never differentiated;
+the step's own Verlet updates see detached positions too), and each chunk is
+wrapped in ``jax.checkpoint`` so that reverse mode stores one state per chunk
+and recomputes the chunk's steps on the way back; with ``setup.remat =
+"step"`` (the default) every step inside a chunk is checkpointed too, so that
+only one step's residuals are ever held (one more forward pass; about 10x
+less memory than ``"chunk"``, and faster on CPU). The result is the per-step force F on the deck (fluid push plus self
+weight, N per metre in 2D, ``state.force``) from which ``objectives`` forms
+the smooth peak uplift (log-mean-exp over the steps at a temperature), the
+hard peak, the failure margin peak F_v - F_d and the peak horizontal force.
+
+The held deck's bookkeeping that has no physical gradient is detached in the
+loop (``state.bearings``: peaks and flags; the body's velocity, orientation
+and angular velocity, identically zero while held), so that no 0 * inf of a
+guarded square root at zero (|F_h|, |omega|) reaches a gradient; the deck's
+particles are placed each step from its centre of mass and offsets, which
+carry the design's gradient.
+
+Typical use::
+
+    case = prepare(cfg, t_start)            # host: pre-run to just before impact
+    setup = Setup.of(case, n_steps=500, chunk_steps=25)
+    value, grad = jax.jit(jax.value_and_grad(
+        lambda d: objective(d, case.state, case.nbr, setup)[0]))(case.default)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import math
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array, lax
+
+from . import bridge, fluid
+from .config import Config
+from .neighbours import NeighborList, Neighbours
+from .state import State, Tag
+
+SLAB, WEB, FLANGE = 0, 1, 2
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Design:
+    """Geometry parameters of a girder section, m (each a () array or float).
+
+    girder_depth: soffit to the slab's underside (web plus bottom flange).
+    clearance: soffit above still water.
+    overhang: deck edge to the outer girders' web centres.
+    """
+
+    girder_depth: Array
+    clearance: Array
+    overhang: Array
+
+    def astype(self, dtype) -> Design:
+        return jax.tree.map(lambda a: jnp.asarray(a, dtype), self)
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: float(getattr(self, k)) for k in FIELDS}
+
+    def replace(self, **kw) -> Design:
+        return dataclasses.replace(self, **kw)
+
+
+FIELDS = tuple(f.name for f in dataclasses.fields(Design))
+
+
+def unit(name: str, dtype=jnp.float64) -> Design:
+    """The design direction of one parameter (1 m in ``name``, 0 elsewhere)."""
+    return Design(**{k: jnp.asarray(float(k == name), dtype) for k in FIELDS})
+
+
+def mass_properties(x: Array, mass: Array, l0: float, dim: int):
+    """JAX twin of ``rigid.mass_properties`` (with self inertia): x (M, d) m,
+    mass (M,) kg -> (total kg, com (3,) m, inertia (3, 3) kg m^2 about the
+    com); in 2D the z-x and z-y products are zeroed as ``fluid.initial_state``
+    does (a planar body rotates about z only)."""
+    x3 = jnp.pad(x, ((0, 0), (0, 3 - dim)))
+    total = jnp.sum(mass)
+    com = jnp.sum(mass[:, None] * x3, axis=0) / total
+    r = x3 - com
+    eye = jnp.eye(3, dtype=x3.dtype)
+    inertia = jnp.sum(mass * jnp.sum(r * r, axis=1)) * eye - jnp.einsum(
+        "m,mi,mj->ij", mass, r, r
+    )
+    inertia = inertia + eye * total * l0 * l0 / 6.0
+    if dim == 2:
+        keep = jnp.asarray([[1, 1, 0], [1, 1, 0], [0, 0, 1]], x3.dtype)
+        inertia = inertia * keep
+    return total, com, inertia
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class DesignFamily:
+    """The lattice design that a ``Design`` moves (static: NumPy arrays).
+
+    body: the deck's body index.  rows: (M,) rows of ``state.members`` that
+    belong to the deck.  x0: (M, d) their positions in the lattice design, m.
+    part: (M,) SLAB, WEB or FLANGE.  girder: (M,) girder of each (-1: slab).
+    z_soffit, z_flange, z_slab: heights of the soffit, the flange top and the
+    slab's underside in the lattice design, m.  default: the lattice design's
+    parameters.  n_girders: girder count.  mass: (M,) particle masses, kg.
+    still_water: m.  l0: m.  dim: 2 or 3.  g: m/s^2.
+    """
+
+    body: int
+    rows: np.ndarray
+    x0: np.ndarray
+    part: np.ndarray
+    girder: np.ndarray
+    z_soffit: float
+    z_flange: float
+    z_slab: float
+    default: Design
+    n_girders: int
+    mass: np.ndarray
+    still_water: float
+    l0: float
+    dim: int
+    g: float
+
+    @classmethod
+    def of(cls, cfg: Config, state: State) -> DesignFamily:
+        """The family of ``cfg``'s bridge deck (the last body of ``state``,
+        built by ``scene.build``; positions read from ``state``, which must
+        still hold the deck where the lattice design put it)."""
+        b, l0, dim = cfg.bridge, cfg.numerics.l0, cfg.scene.dim
+        if not b.enabled:
+            raise ValueError("design studies need a [bridge] with enabled = true")
+        members = state.members
+        body = int(state.bodies.x.shape[0]) - 1
+        rows = np.nonzero(np.asarray(members.body) == body)[0]
+        x0 = np.asarray(state.particles.x, float)[np.asarray(members.index)[rows]]
+        z_s = bridge.soffit(b, l0)
+        z_fl = z_s + b.flange_layers * l0
+        z_sl = z_s + bridge._face(b.girder_depth, l0)
+        z = x0[:, -1]
+        part = np.where(z > z_sl, SLAB, np.where(z < z_fl, FLANGE, WEB))
+        boxes = bridge.superstructure(cfg)[1:]  # (web, flange) per girder
+        girder = np.full(len(x0), -1)
+        for k in range(len(boxes) // 2):
+            flange = boxes[2 * k + 1]
+            inside = (x0[:, 0] > flange.min[0]) & (x0[:, 0] < flange.max[0])
+            girder[inside & (part != SLAB)] = k
+        if np.any((part != SLAB) & (girder < 0)):
+            raise ValueError("a girder particle lies outside every girder box")
+        default = Design(
+            girder_depth=z_sl - z_s,
+            clearance=z_s - b.still_water,
+            overhang=float(b.overhang),
+        )
+        return cls(
+            body=body,
+            rows=rows,
+            x0=x0,
+            part=part,
+            girder=girder,
+            z_soffit=z_s,
+            z_flange=z_fl,
+            z_slab=z_sl,
+            default=default,
+            n_girders=b.girders,
+            mass=np.asarray(members.mass, float)[rows],
+            still_water=b.still_water,
+            l0=l0,
+            dim=dim,
+            g=cfg.physics.g,
+        )
+
+    @property
+    def flange(self) -> float:
+        """Bottom-flange thickness, m (fixed in the family)."""
+        return self.z_flange - self.z_soffit
+
+    @property
+    def weight(self) -> float:
+        """M g of the deck, N (per metre in 2D); fixed in the family."""
+        return float(self.mass.sum()) * self.g
+
+    def positions(self, design: Design) -> Array:
+        """(M, d) deck particle positions of ``design``, m: affine in the
+        parameters, equal to ``x0`` at ``default``."""
+        d0 = self.default
+        x0 = jnp.asarray(self.x0, jnp.result_type(design.girder_depth, float))
+        z = x0[:, -1]
+        shift = design.clearance - d0.clearance
+        stretch = (design.girder_depth - self.flange) / (d0.girder_depth - self.flange)
+        z_web = self.z_flange + shift + (z - self.z_flange) * stretch
+        part = jnp.asarray(self.part)
+        z_new = jnp.where(
+            part == FLANGE,
+            z + shift,
+            jnp.where(
+                part == WEB, z_web, z + shift + design.girder_depth - d0.girder_depth
+            ),
+        )
+        g = jnp.asarray(self.girder)
+        if self.n_girders > 1:
+            lever = 1.0 - 2.0 * g / (self.n_girders - 1)  # +1 upstream, -1 downstream
+        else:
+            lever = jnp.zeros_like(g, x0.dtype)
+        dx = jnp.where(g >= 0, lever * (design.overhang - d0.overhang), 0.0)
+        out = x0.at[:, -1].set(z_new)
+        return out.at[:, 0].add(dx)
+
+    def mass_properties(self, design: Design):
+        """(total kg, com (3,) m, inertia (3, 3) kg m^2) of ``design``."""
+        x = self.positions(design)
+        return mass_properties(x, jnp.asarray(self.mass, x.dtype), self.l0, self.dim)
+
+    def apply(self, design: Design, state: State) -> State:
+        """``state`` with the deck moved to ``design``: its particles (at rest),
+        centre of mass, inertia and offsets recomputed, the body at rest and
+        unrotated, and its bearings reset: held with infinite uplift and shear
+        capacity, the load filter at the dead load, the peaks cleared."""
+        k, dim = self.body, self.dim
+        xd = self.positions(design)
+        total, com, inertia = mass_properties(
+            xd, jnp.asarray(self.mass, xd.dtype), self.l0, dim
+        )
+        pt, b, mem, br = state.particles, state.bodies, state.members, state.bearings
+        rows = jnp.asarray(mem.index)[self.rows]
+        x = pt.x.at[rows].set(xd.astype(pt.x.dtype))
+        v = pt.v.at[rows].set(0.0)
+        f = b.x.dtype
+        bodies = dataclasses.replace(
+            b,
+            x=b.x.at[k].set(com.astype(f)),
+            q=b.q.at[k].set(jnp.asarray([1.0, 0.0, 0.0, 0.0], f)),
+            v=b.v.at[k].set(0.0),
+            omega=b.omega.at[k].set(0.0),
+            mass=b.mass.at[k].set(total.astype(f)),
+            inertia=b.inertia.at[k].set(inertia.astype(f)),
+        )
+        offset = mem.offset.at[self.rows, :dim].set(
+            (xd - com[:dim]).astype(mem.offset.dtype)
+        )
+        members = dataclasses.replace(mem, offset=offset)
+        dead = jnp.zeros(3, br.load.dtype).at[dim - 1].set(-total * self.g)
+        bearings = dataclasses.replace(
+            br,
+            capacity=br.capacity.at[k].set(jnp.inf),
+            shear_capacity=br.shear_capacity.at[k].set(jnp.inf),
+            held=br.held.at[k].set(True),
+            failed_step=br.failed_step.at[k].set(-1),
+            peak_uplift=br.peak_uplift.at[k].set(-jnp.inf),
+            peak_horizontal=br.peak_horizontal.at[k].set(0.0),
+            load=br.load.at[k].set(dead),
+        )
+        return dataclasses.replace(
+            state,
+            particles=dataclasses.replace(pt, x=x, v=v),
+            bodies=bodies,
+            members=members,
+            bearings=bearings,
+        )
+
+    def fluid_gap(self, design: Design, state: State) -> float:
+        """Smallest distance from the moved deck to a fluid particle of
+        ``state``, in l0 (host side): above about 1 nothing overlaps."""
+        xd = np.asarray(self.positions(design.astype(jnp.float64)))
+        pt = state.particles
+        xf = np.asarray(pt.x, float)[np.asarray(pt.tag) == Tag.FLUID]
+        near = xf[np.all(np.abs(xf - xd.mean(0)) < np.ptp(xd, 0) + 0.1, axis=1)]
+        if len(near) == 0:
+            return math.inf
+        d2 = ((near[:, None, :] - xd[None, :, :]) ** 2).sum(-1)
+        return float(np.sqrt(d2.min()) / self.l0)
+
+
+class _Detached:
+    """The neighbour search fed with ``lax.stop_gradient`` positions: the
+    list's indices (and its Verlet reference positions) carry no gradient."""
+
+    def __init__(self, inner: Neighbours):
+        self.inner = inner
+
+    def update(self, x: Array, nbr: NeighborList) -> NeighborList:
+        return self.inner.update(lax.stop_gradient(x), nbr)
+
+    def rebuild(self, x: Array, nbr: NeighborList) -> NeighborList:
+        return self.inner.rebuild(lax.stop_gradient(x), nbr)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Trace:
+    """What a rollout returns (T = n_steps).
+
+    force: (T, 3) F on the deck in each step, N (per metre in 2D): the fluid's
+    push plus the self weight, i.e. minus the bearing reaction.
+    error: () int32 ``Error`` flags of the run.  overflow: () bool, the
+    neighbour list ran out of room (the run must be repeated with more).
+    weight: () M g of the deck, N.  start_load: (3,) the load filter's start.
+    """
+
+    force: Array
+    error: Array
+    overflow: Array
+    weight: Array
+    start_load: Array
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Setup:
+    """Static description of a differentiable rollout.
+
+    family: the design family.  params: the fluid's static numbers (dt s).
+    neighbours: the neighbour search of the scene.  n_steps: steps of the
+    rollout, a multiple of ``chunk_steps``, the steps between neighbour-list
+    rebuilds and checkpoints.  remat: "step" (checkpoint each chunk and each
+    step within it: reverse mode stores one state per chunk and per step of
+    one chunk, and one step's residuals; the default), "chunk" (each chunk
+    only: it stores all residuals of one chunk, about 20 MB per step at 2400
+    particles) or "none".  tag: (N,) the scene's tags, handed to
+    ``fluid.make_step`` where it takes them (it then skips rows a pass does
+    not need).
+    """
+
+    family: DesignFamily
+    params: fluid.FluidParams
+    neighbours: Neighbours
+    n_steps: int
+    chunk_steps: int
+    remat: str = "step"
+    tag: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.n_steps % self.chunk_steps:
+            raise ValueError(
+                f"n_steps = {self.n_steps} is not a multiple of chunk_steps = {self.chunk_steps}"
+            )
+        if self.remat not in ("none", "chunk", "step"):
+            raise ValueError(f"remat must be none, chunk or step, got {self.remat!r}")
+
+    @classmethod
+    def of(cls, case: Case, n_steps: int, chunk_steps: int, remat: str = "step"):
+        tag = np.asarray(case.sim.particles.tag)
+        return cls(
+            case.family, case.params, case.neighbours, n_steps, chunk_steps, remat, tag
+        )
+
+    @property
+    def n_chunks(self) -> int:
+        return self.n_steps // self.chunk_steps
+
+
+def _make_step(setup: Setup, nbrs) -> fluid.StepFn:
+    if setup.tag is not None and "tag" in inspect.signature(fluid.make_step).parameters:
+        return fluid.make_step(setup.params, nbrs, tag=setup.tag)
+    return fluid.make_step(setup.params, nbrs)
+
+
+def rollout(design: Design, state0: State, nbr0: NeighborList, setup: Setup) -> Trace:
+    """Apply ``design`` to ``state0`` and advance ``setup.n_steps`` steps with
+    the deck held. nbr0: a neighbour list allocated for ``state0`` (its
+    capacity is kept; every chunk rebuilds it). Differentiable in ``design``
+    (reverse mode memory: one state per chunk plus one chunk's residuals)."""
+    fam = setup.family
+    nbrs = _Detached(setup.neighbours)
+    step = _make_step(setup, nbrs)
+    k = fam.body
+
+    def one_step(carry, _):
+        state, nbr = step(*carry)
+        # bookkeeping of a held deck: no physical gradient, detached (see module doc)
+        b = state.bodies
+        bodies = dataclasses.replace(
+            b,
+            q=lax.stop_gradient(b.q),
+            v=lax.stop_gradient(b.v),
+            omega=lax.stop_gradient(b.omega),
+        )
+        state = dataclasses.replace(
+            state,
+            bodies=bodies,
+            bearings=lax.stop_gradient(state.bearings),
+            torque=lax.stop_gradient(state.torque),
+        )
+        return (state, nbr), state.force[k]
+
+    if setup.remat == "step":
+        one_step = jax.checkpoint(one_step, prevent_cse=False)
+
+    def chunk(carry, _):
+        state, overflow = carry
+        nbr = nbrs.rebuild(state.particles.x, nbr0)
+        (state, nbr), force = lax.scan(
+            one_step, (state, nbr), None, length=setup.chunk_steps
+        )
+        return (state, overflow | (nbr.did_buffer_overflow != 0)), force
+
+    if setup.remat in ("chunk", "step"):
+        chunk = jax.checkpoint(chunk, prevent_cse=False)
+    state = fam.apply(design, state0)
+    start = state.bearings.load[k]
+    (state, overflow), force = lax.scan(
+        chunk, (state, jnp.zeros((), bool)), None, length=setup.n_chunks
+    )
+    return Trace(
+        force=force.reshape(setup.n_steps, 3),
+        error=state.error,
+        overflow=overflow,
+        weight=state.bodies.mass[k] * fam.g,
+        start_load=start,
+    )
+
+
+def smooth_max(f: Array, temperature: float) -> Array:
+    """Log-mean-exp of f (T,) at ``temperature`` (units of f): between
+    max f - temperature log T and max f, -> max f as temperature -> 0, and
+    equal to c for a constant signal c."""
+    return temperature * (jax.nn.logsumexp(f / temperature) - math.log(f.shape[0]))
+
+
+def low_pass(force: Array, alpha: float, start: Array) -> Array:
+    """The bearings' filter (``bearings.update``) over a force history:
+    load_k = load_{k-1} + alpha (F_k - load_{k-1}), from ``start``. (T, 3)."""
+
+    def one(load, f):
+        load = load + alpha * (f - load)
+        return load, load
+
+    return lax.scan(one, start, force)[1]
+
+
+@dataclasses.dataclass(frozen=True)
+class Objective:
+    """How a force history becomes the design objectives.
+
+    temperature: of the smooth peaks, in deck weights M g (it is multiplied
+    by the weight of the lattice design). capacity: F_d in deck weights
+    (``bridge.bearing_capacity``). signal: "raw" (the per-step F of (13))
+    or "filtered" (the bearings' low-pass, weight ``alpha``). skip: steps at
+    the start left out of the peaks (the start-up of the filter).
+    """
+
+    temperature: float = 0.05
+    capacity: float = 0.5
+    signal: str = "raw"
+    alpha: float = 1.0
+    skip: int = 0
+
+
+def objectives(
+    trace: Trace, obj: Objective, weight: float, dim: int = 2
+) -> dict[str, Array]:
+    """Objectives of a rollout, N (per metre in 2D); weight: the scale of the
+    temperature and capacity, N (the lattice design's M g); dim: 2 or 3.
+
+    smooth_peak_uplift: log-mean-exp of F_v over the steps; peak_uplift: the
+    hard maximum. F_d = capacity * weight; margin, smooth_margin: peak F_v -
+    F_d (positive: the bearings fail). smooth_peak_horizontal and
+    peak_horizontal: of |F_h|, the smooth one of sqrt(|F_h|^2 + e^2) - e with
+    e = 0.01 W, whose gradient at F_h = 0 is finite. mean_uplift: mean F_v."""
+    f = trace.force
+    if obj.signal == "filtered":
+        f = low_pass(f, obj.alpha, trace.start_load)
+    elif obj.signal != "raw":
+        raise ValueError(f"signal must be raw or filtered, got {obj.signal!r}")
+    f = f[obj.skip :]
+    fv = f[:, dim - 1]
+    fh2 = jnp.sum(f[:, : dim - 1] ** 2, axis=1)
+    temp = obj.temperature * weight
+    eps = 0.01 * weight
+    fh_smooth = jnp.sqrt(fh2 + eps * eps) - eps
+    f_d = obj.capacity * weight
+    smooth = smooth_max(fv, temp)
+    peak = jnp.max(fv)
+    return {
+        "smooth_peak_uplift": smooth,
+        "peak_uplift": peak,
+        "smooth_margin": smooth - f_d,
+        "margin": peak - f_d,
+        "smooth_peak_horizontal": smooth_max(fh_smooth, temp),
+        "peak_horizontal": jnp.sqrt(jnp.max(fh2)),
+        "mean_uplift": jnp.mean(fv),
+    }
+
+
+def objective(
+    design: Design,
+    state0: State,
+    nbr0: NeighborList,
+    setup: Setup,
+    obj: Objective = Objective(),
+    name: str = "smooth_peak_uplift",
+) -> tuple[Array, dict[str, Array]]:
+    """(objectives[name], (all objectives, error flags, overflow)) of the
+    rollout of ``design``: the function to differentiate (``has_aux``)."""
+    trace = rollout(design, state0, nbr0, setup)
+    out = objectives(trace, obj, setup.family.weight, setup.family.dim)
+    aux = dict(out, error=trace.error, overflow=trace.overflow)
+    return out[name], aux
+
+
+def value_and_grad(
+    setup: Setup, obj: Objective = Objective(), name: str = "smooth_peak_uplift"
+) -> Callable:
+    """Jitted f(design, state0, nbr0) -> ((value, aux), d value / d design),
+    reverse mode through the checkpointed rollout."""
+
+    def f(design, state0, nbr0):
+        return objective(design, state0, nbr0, setup, obj, name)
+
+    return jax.jit(jax.value_and_grad(f, has_aux=True))
+
+
+def forward(
+    setup: Setup, obj: Objective = Objective(), name: str = "smooth_peak_uplift"
+) -> Callable:
+    """Jitted f(design, state0, nbr0) -> (value, aux) without derivatives."""
+
+    def f(design, state0, nbr0):
+        return objective(design, state0, nbr0, setup, obj, name)
+
+    return jax.jit(f)
+
+
+def directional(
+    setup: Setup, obj: Objective = Objective(), name: str = "smooth_peak_uplift"
+) -> Callable:
+    """Jitted f(design, direction, state0, nbr0) -> (value, d value along
+    ``direction`` (a ``Design`` of per-parameter rates)): forward mode
+    (``jax.jvp``), one rollout carrying one tangent, no stored history."""
+
+    def f(design, direction, state0, nbr0):
+        def g(d):
+            return objective(d, state0, nbr0, setup, obj, name)[0]
+
+        return jax.jvp(g, (design,), (direction,))
+
+    return jax.jit(f)
+
+
+@dataclasses.dataclass(eq=False)
+class Case:
+    """A scene ready for design studies (host side, from ``prepare``).
+
+    cfg: its configuration.  sim: the ``Simulation`` that pre-ran it.
+    state, nbr: the state at ``t_start`` and a neighbour list for it.
+    family: the deck's design family.  default: the lattice design.
+    params, neighbours: the fluid's static numbers and the neighbour search.
+    alpha: the bearings' filter weight per step (``bridge.filter_time``).
+    """
+
+    cfg: Config
+    sim: object
+    state: State
+    nbr: NeighborList
+    family: DesignFamily
+    params: fluid.FluidParams
+    neighbours: Neighbours
+    alpha: float
+
+    @property
+    def default(self) -> Design:
+        return self.family.default.astype(jnp.float64)
+
+    def as_dtype(self, dtype) -> Case:
+        """The same case with particle fields (x, v, p, n) in ``dtype`` and
+        a neighbour list allocated for them."""
+        pt = self.state.particles
+        pt = dataclasses.replace(
+            pt, **{k: getattr(pt, k).astype(dtype) for k in ("x", "v", "p", "n")}
+        )
+        state = dataclasses.replace(self.state, particles=pt)
+        nbr = self.neighbours.allocate(pt.x, int(self.nbr.idx.shape[1]) // 4)
+        return dataclasses.replace(self, state=state, nbr=nbr)
+
+
+def prepare(cfg: Config, t_start: float = 0.0, extra_capacity: int = 8) -> Case:
+    """Build ``cfg`` (a bridge case) and run it, deck held at the lattice
+    design, to ``t_start`` s (a multiple of ``time.save_dt``; 0: the initial
+    state) with the ordinary chunked rollout; returns the ``Case`` whose state
+    a design rollout starts from. The deck's bearings never fail in the
+    pre-run (capacity set to inf)."""
+    from .rollout import Simulation
+
+    b = dataclasses.replace(cfg.bridge, bearing_capacity=math.inf)
+    tm = cfg.time
+    t_end = max(t_start, tm.save_dt)
+    cfg = dataclasses.replace(cfg, bridge=b, time=dataclasses.replace(tm, t_end=t_end))
+    sim = Simulation.from_config(cfg)
+    family = DesignFamily.of(cfg, sim.state)
+    if t_start > 0:
+        sim.run(progress=False)
+    nbr = sim.neighbours.allocate(sim.state.particles.x, extra_capacity)
+    alpha = sim.params.dt / (cfg.bridge.filter_time + sim.params.dt)
+    return Case(cfg, sim, sim.state, nbr, family, sim.params, sim.neighbours, alpha)

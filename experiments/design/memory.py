@@ -1,0 +1,137 @@
+"""Reverse-mode cost of a 2000-step design rollout against the forward rollout.
+
+For the smooth peak uplift of a held deck over 2000 steps (0.22 s, from just
+before the bore hits, ``common.py``), compiles and times: the forward
+rollout; reverse mode (``jax.grad``) with a checkpoint per chunk of C steps
+(``remat = "chunk"``) and with a checkpoint per chunk and per step
+(``remat = "step"``); forward mode (``jax.jvp``, one direction); and, compiled
+only, reverse mode without checkpoints. Memory is XLA's compiled memory
+analysis (arguments + outputs + temporaries - aliased, bytes), time the wall
+time of one call after compilation.
+
+    python experiments/design/memory.py [--steps 2000] [--chunks 25 50 100]
+
+Writes results/memory.json and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import common
+import jax
+
+from emps_jax import design as D
+
+HERE = Path(__file__).parent
+
+
+def memory(compiled) -> dict:
+    m = compiled.memory_analysis()
+    out = {
+        k: int(getattr(m, f"{k}_size_in_bytes"))
+        for k in ("argument", "output", "temp", "alias", "generated_code")
+    }
+    out["peak"] = out["argument"] + out["output"] + out["temp"] - out["alias"]
+    return out
+
+
+def measure(name, fn, args, run=True) -> dict:
+    t0 = time.perf_counter()
+    compiled = jax.jit(fn).lower(*args).compile()
+    row = {"name": name, "compile_s": time.perf_counter() - t0, **memory(compiled)}
+    if run:
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--chunks", type=int, nargs="+", default=[25, 50, 100])
+    ap.add_argument(
+        "--no-plain", action="store_true", help="skip the uncheckpointed compile"
+    )
+    args = ap.parse_args()
+    case = common.case()
+    obj = D.Objective(temperature=0.05)
+    state, nbr, d0 = case.state, case.nbr, case.default
+    direction = D.unit("clearance")
+
+    def f_of(setup):
+        return lambda d, s, nb: D.objective(d, s, nb, setup, obj)[0]
+
+    rows = []
+    base = D.Setup.of(case, args.steps, args.chunks[0], "none")
+    rows.append(measure("forward", f_of(base), (d0, state, nbr)))
+    for c in args.chunks:
+        for remat in ("chunk", "step"):
+            setup = D.Setup.of(case, args.steps, c, remat)
+            rows.append(
+                measure(
+                    f"reverse, remat={remat}, C={c}",
+                    jax.grad(f_of(setup)),
+                    (d0, state, nbr),
+                )
+            )
+    f = f_of(base)
+    rows.append(
+        measure(
+            "forward mode (jvp, 1 direction)",
+            lambda d, s, nb: jax.jvp(lambda x: f(x, s, nb), (d,), (direction,)),
+            (d0, state, nbr),
+        )
+    )
+    if not args.no_plain:
+        rows.append(
+            measure(
+                "reverse, no checkpoints (compiled only)",
+                jax.grad(f_of(base)),
+                (d0, state, nbr),
+                run=False,
+            )
+        )
+    fwd = rows[0]
+    for r in rows:
+        r["memory_ratio"] = r["peak"] / fwd["peak"]
+        r["temp_ratio"] = r["temp"] / max(fwd["temp"], 1)
+        if "wall_s" in r:
+            r["time_ratio"] = r["wall_s"] / fwd["wall_s"]
+    print(
+        f"{args.steps} steps, {case.state.particles.x.shape[0]} particles, "
+        f"neighbour capacity {case.nbr.idx.shape[1]}, {jax.devices()[0].platform}"
+    )
+    print(
+        f"{'run':44s} {'peak MB':>9s} {'x fwd':>6s} {'temp MB':>9s} {'wall s':>8s} {'x fwd':>6s}"
+    )
+    for r in rows:
+        wall = (
+            f"{r['wall_s']:8.2f} {r['time_ratio']:6.2f}"
+            if "wall_s" in r
+            else f"{'-':>8s} {'-':>6s}"
+        )
+        print(
+            f"{r['name']:44s} {r['peak'] / 2**20:9.1f} {r['memory_ratio']:6.2f} "
+            f"{r['temp'] / 2**20:9.1f} {wall}"
+        )
+    out = {
+        "steps": args.steps,
+        "particles": int(case.state.particles.x.shape[0]),
+        "neighbour_capacity": int(case.nbr.idx.shape[1]),
+        "platform": jax.devices()[0].platform,
+        "cpu_cores": __import__("os").cpu_count(),
+        "objective": "smooth_peak_uplift, temperature 0.05 W, raw F",
+        "rows": rows,
+        "targets": {"memory_ratio": 4.0, "time_ratio": 5.0},
+    }
+    (HERE / "results").mkdir(exist_ok=True)
+    (HERE / "results" / "memory.json").write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()

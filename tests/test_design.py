@@ -1,0 +1,235 @@
+"""Design studies (``emps_jax.design``): the geometry map, the objectives and
+gradients of a short held-deck rollout against central finite differences."""
+
+import dataclasses
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from emps_jax import bearings, config, rigid, scene
+from emps_jax import design as D
+
+# The small bridge_section_2d variant of experiments/design/common.py.
+SETS = [
+    "numerics.l0=0.008",
+    "scene.tank=[0.8, 0.3]",
+    "bridge.reservoir_length=0.3",
+    "bridge.x=0.45",
+    "numerics.collision_distance=0",
+    "time.save_dt=0.005",
+    "output.plot=false",
+]
+T_START = 0.15  # s: the bore front is 1.2 l0 from the deck
+STEPS, CHUNK = 200, 25
+H = 1e-6  # m, central-difference step: the landscape is rough on 1e-5 m
+OBJ = D.Objective(temperature=0.2)  # smooth peak at 0.2 W
+
+
+def section(*extra):
+    return config.load("bridge_section_2d", [*SETS, *extra])
+
+
+@pytest.fixture(scope="module")
+def family_case():
+    """The variant's lattice design at t = 0 (no stepping)."""
+    return D.prepare(section(), 0.0)
+
+
+@pytest.fixture(scope="module")
+def impact_case():
+    """The variant pre-run to T_START (deck held at the lattice design)."""
+    t0 = time.perf_counter()
+    case = D.prepare(section(), T_START)
+    print(f"\npre-run to t = {T_START} s: {time.perf_counter() - t0:.1f} s")
+    return case
+
+
+def test_geometry_map_reproduces_the_lattice_design(family_case):
+    fam = family_case.family
+    sp = scene.build(family_case.cfg)
+    deck = sp.x[sp.body == fam.body]
+    x = np.asarray(fam.positions(family_case.default))
+    print("deck particles", len(x), "default", family_case.default.as_dict())
+    np.testing.assert_array_equal(x, deck)
+    assert family_case.default.girder_depth == pytest.approx(0.032)  # 4 layers
+    # where the lattice can express a design with the same particles, the map
+    # puts them where scene.build does: the soffit one layer higher
+    l0 = fam.l0
+    up = section(f"bridge.clearance={fam.default.clearance + l0}")
+    moved = scene.build(up).x[scene.build(up).body == fam.body]
+    mapped = fam.positions(family_case.default.replace(clearance=0.04 + l0))
+    np.testing.assert_allclose(np.asarray(mapped), moved, atol=1e-12)
+    # one more web layer: slab and flange where scene.build puts them
+    deep = section(f"bridge.girder_depth={fam.default.girder_depth + l0}")
+    sp_deep = scene.build(deep)
+    x_deep = sp_deep.x[sp_deep.body == fam.body]
+    mapped = np.asarray(
+        fam.positions(family_case.default.replace(girder_depth=0.032 + l0))
+    )
+    for part, z_cut in ((D.SLAB, fam.z_slab + l0), (D.FLANGE, fam.z_flange)):
+        mine = mapped[fam.part == part]
+        theirs = x_deep[
+            (x_deep[:, 1] > z_cut) if part == D.SLAB else (x_deep[:, 1] < z_cut)
+        ]
+        np.testing.assert_allclose(
+            mine[np.lexsort(mine.T)], theirs[np.lexsort(theirs.T)], atol=1e-12
+        )
+    web = mapped[fam.part == D.WEB]
+    assert web[:, 1].max() < fam.z_slab + l0 and web[:, 1].min() > fam.z_flange
+
+
+def test_geometry_map_is_smooth_and_mass_properties_match_numpy(family_case):
+    fam, d0 = family_case.family, family_case.default
+    d1 = d0.replace(girder_depth=0.035, clearance=0.043, overhang=0.018)
+    jac = jax.jacfwd(fam.positions)
+    j0, j1 = jac(d0), jac(d1)
+    for k in D.FIELDS:  # affine: the same Jacobian everywhere
+        np.testing.assert_allclose(getattr(j0, k), getattr(j1, k), atol=1e-12)
+    assert np.all(np.isfinite(np.asarray(j0.girder_depth)))
+    # the slab rides on the webs; the flange does not stretch
+    dz = np.asarray(j0.girder_depth)[:, 1]
+    assert np.all(dz[fam.part == D.SLAB] == 1.0)
+    assert np.all(dz[fam.part == D.FLANGE] == 0.0)
+    assert np.all((dz[fam.part == D.WEB] > 0) & (dz[fam.part == D.WEB] < 1))
+    x1 = np.asarray(fam.positions(d1))
+    total, com, inertia = fam.mass_properties(d1)
+    t_np, c_np, i_np = rigid.mass_properties(x1, fam.mass, fam.l0, 2)
+    i_np[2, :2] = i_np[:2, 2] = 0.0
+    print("mass", float(total), "com", np.asarray(com), "I_zz", float(inertia[2, 2]))
+    assert float(total) == pytest.approx(t_np, rel=1e-14)
+    np.testing.assert_allclose(np.asarray(com), c_np, rtol=1e-13)
+    np.testing.assert_allclose(np.asarray(inertia), i_np, rtol=1e-12, atol=1e-18)
+    # apply(): bodies and offsets as fluid.initial_state builds them
+    st0 = family_case.state
+    st = fam.apply(d0, st0)
+    k = fam.body
+    np.testing.assert_allclose(
+        np.asarray(st.bodies.x), np.asarray(st0.bodies.x), atol=1e-13
+    )
+    np.testing.assert_allclose(
+        np.asarray(st.bodies.inertia),
+        np.asarray(st0.bodies.inertia),
+        rtol=1e-12,
+        atol=1e-16,
+    )
+    np.testing.assert_allclose(
+        np.asarray(st.members.offset), np.asarray(st0.members.offset), atol=1e-13
+    )
+    st = fam.apply(d1, st0)
+    assert bool(st.bearings.held[k]) and np.isinf(float(st.bearings.capacity[k]))
+    rows = np.asarray(st.members.index)[fam.rows]
+    np.testing.assert_allclose(np.asarray(st.particles.x)[rows], x1, atol=1e-15)
+
+
+def test_objectives_bound_the_peak_and_filter_as_the_bearings_do():
+    rng = np.random.default_rng(0)
+    f = jnp.asarray(rng.normal(size=500) * 5.0 - 40.0)
+    for temp in (0.05, 0.5, 5.0):
+        s = float(D.smooth_max(f, temp))
+        print(f"T = {temp}: smooth {s:.4f}, max {float(f.max()):.4f}")
+        assert float(f.max()) - temp * np.log(500) <= s <= float(f.max())
+    assert float(D.smooth_max(jnp.full(7, 3.0), 0.1)) == pytest.approx(3.0)
+    assert float(D.smooth_max(f, 1e-3)) == pytest.approx(float(f.max()), abs=1e-2)
+    force = jnp.asarray(rng.normal(size=(30, 3)))
+    start = jnp.asarray([0.0, -39.24, 0.0])
+    mine = D.low_pass(force, 0.3, start)
+    b = bearings.Bearings.create(
+        [jnp.inf], [jnp.inf], [True], load=start[None], alpha=0.3
+    )
+    for k in range(30):
+        b = bearings.update(b, force[k][None], jnp.asarray(k), 2)
+        np.testing.assert_allclose(
+            np.asarray(mine[k]), np.asarray(b.load[0]), rtol=1e-12, atol=1e-15
+        )
+    with pytest.raises(ValueError, match="multiple"):
+        D.Setup(None, None, None, 100, 30)
+
+
+def _fd(fwd, case, name, h):
+    d0 = case.default
+    plus = d0.replace(**{name: getattr(d0, name) + h})
+    minus = d0.replace(**{name: getattr(d0, name) - h})
+    return (
+        float(fwd(plus, case.state, case.nbr)[0])
+        - float(fwd(minus, case.state, case.nbr)[0])
+    ) / (2 * h)
+
+
+@pytest.fixture(scope="module")
+def gradient(impact_case):
+    """(setup, value, aux, grad) of the smooth peak over STEPS steps."""
+    case = impact_case
+    setup = D.Setup.of(case, STEPS, CHUNK)
+    t0 = time.perf_counter()
+    (value, aux), grad = D.value_and_grad(setup, OBJ)(
+        case.default, case.state, case.nbr
+    )
+    print(
+        f"\nvalue_and_grad ({STEPS} steps, compile + run): {time.perf_counter() - t0:.1f} s"
+    )
+    return setup, value, aux, grad
+
+
+def test_gradient_matches_central_differences(impact_case, gradient):
+    case = impact_case
+    gap = case.family.fluid_gap(case.default, case.state)
+    print(f"\nfluid gap at the start {gap:.2f} l0")
+    assert gap > 1.0
+    setup, value, aux, grad = gradient
+    assert not bool(aux["overflow"]) and int(aux["error"]) == 0
+    print(
+        f"smooth peak {float(value):.4f} N/m, hard peak {float(aux['peak_uplift']):.4f}, "
+        f"peak horizontal {float(aux['peak_horizontal']):.3f}"
+    )
+    leaves = jax.tree.leaves(grad)
+    assert all(np.isfinite(float(g)) for g in leaves)
+    fwd = D.forward(setup, OBJ)
+    for name in ("girder_depth", "clearance"):
+        ad = float(getattr(grad, name))
+        fd = _fd(fwd, case, name, H)
+        rel = abs(fd - ad) / abs(ad)
+        print(
+            f"d/d {name}: AD {ad:.6g}, central FD (h = {H:g} m) {fd:.6g}, rel. error {rel:.2e}"
+        )
+        assert abs(ad) > 1.0  # N/m per m: the deck is loaded by the bore
+        assert rel < 0.02
+    # the girders are wetted: the web stretch is not a mere shift of the deck
+    gd, gc = float(grad.girder_depth), float(grad.clearance)
+    assert abs(gd - gc) > 0.01 * abs(gc)
+
+
+def test_jvp_equals_vjp_contraction(impact_case, gradient):
+    case = impact_case
+    setup, value, _, grad = gradient
+    u = D.Design(
+        girder_depth=jnp.asarray(0.6),
+        clearance=jnp.asarray(-0.3),
+        overhang=jnp.asarray(0.2),
+    )
+    t0 = time.perf_counter()
+    v_jvp, tangent = D.directional(setup, OBJ)(case.default, u, case.state, case.nbr)
+    contraction = sum(float(getattr(grad, k)) * float(getattr(u, k)) for k in D.FIELDS)
+    print(
+        f"\njvp {float(tangent):.12g}, vjp . u {contraction:.12g} "
+        f"(jvp compile + run {time.perf_counter() - t0:.1f} s)"
+    )
+    assert abs(contraction) > 1.0
+    assert float(v_jvp) == pytest.approx(float(value), rel=1e-13)
+    assert float(tangent) == pytest.approx(contraction, rel=1e-9)
+
+
+def test_checkpointing_changes_nothing(impact_case):
+    case = impact_case
+    short = D.Setup.of(case, 50, CHUNK, "step")
+    (v1, _), g1 = D.value_and_grad(short, OBJ)(case.default, case.state, case.nbr)
+    plain = dataclasses.replace(short, remat="none")
+    (v2, _), g2 = D.value_and_grad(plain, OBJ)(case.default, case.state, case.nbr)
+    print(f"\nremat step: {float(g1.clearance):.12g}, none: {float(g2.clearance):.12g}")
+    assert float(v2) == pytest.approx(float(v1), rel=1e-13)
+    for k in D.FIELDS:
+        assert float(getattr(g2, k)) == pytest.approx(
+            float(getattr(g1, k)), rel=1e-9, abs=1e-12
+        )
