@@ -147,12 +147,18 @@ def with_pressure(pt: Particles, nbr: NeighborList, params: FluidParams) -> Part
 StepFn = Callable[[State, NeighborList], tuple[State, NeighborList]]
 
 
-def make_step(params: FluidParams, neighbours: Neighbours, tag=None) -> StepFn:
+def make_step(
+    params: FluidParams, neighbours: Neighbours, tag=None, update_list: bool = True
+) -> StepFn:
     """The jittable E-MPS step for ``params``; see the module docstring.
     ``tag`` (N,) (host array, optional): the particles' tags, from which the
     passes learn how many leading rows they need (``row_counts``): the
     predictor and the gradient run over the moving particles only, number
-    density over those and the walls; dummy rows are skipped (their n is 0)."""
+    density over those and the walls; dummy rows are skipped (their n is 0).
+    ``update_list`` False: the step never rebuilds the list itself (for
+    ``vmap``, where jax-md's conditional rebuild would run in every step);
+    the caller rebuilds it, and a particle that moved more than skin/2 since
+    the last build raises ``Error.STALE_LIST``."""
     dt, dim = params.dt, params.dim
     safe_r = params.l0
     rows = None if tag is None else row_counts(tag)
@@ -169,7 +175,8 @@ def make_step(params: FluidParams, neighbours: Neighbours, tag=None) -> StepFn:
 
         # 1-2. collision guard and predictor at r^k, in one pass over the pairs.
         ref0 = nbr.reference_position
-        nbr = neighbours.update(x, nbr)
+        if update_list:
+            nbr = neighbours.update(x, nbr)
         ref1 = nbr.reference_position
 
         # (only the terms that are switched on are summed)
@@ -206,7 +213,8 @@ def make_step(params: FluidParams, neighbours: Neighbours, tag=None) -> StepFn:
         x_star = x + dt * v_star
 
         # 3. number density (9) and pressure (8) at r*.
-        nbr = neighbours.update(x_star, nbr)
+        if update_list:
+            nbr = neighbours.update(x_star, nbr)
         rebuilt = jnp.any(ref0 != ref1).astype(jnp.int32)
         rebuilt += jnp.any(ref1 != nbr.reference_position).astype(jnp.int32)
         n, p = density_and_pressure(x_star, nbr.idx, tag, params, n_pressure)
@@ -254,6 +262,12 @@ def make_step(params: FluidParams, neighbours: Neighbours, tag=None) -> StepFn:
 
         new = dataclasses.replace(pt, x=x_new, v=v_new, p=p, n=n)
         error = jnp.asarray(detect_errors(new, params), jnp.int32)
+        if not update_list:
+            moved = neighbours.moved2(x_new, nbr)
+            stale = jnp.max(jnp.where(tag != Tag.INACTIVE, moved, 0.0))
+            error = error | jnp.where(
+                stale > (0.5 * neighbours.skin) ** 2, int(Error.STALE_LIST), 0
+            )
         first = (state.error_step < 0) & (error != 0)
         return (
             State(

@@ -55,6 +55,10 @@ class Neighbours:
         """Rebuild within the allocated capacity if anything moved > skin/2."""
         return nbr.update(self._local(x))
 
+    def moved2(self, x: Array, nbr: NeighborList) -> Array:
+        """(N,) squared displacement since the list was built, m^2."""
+        return jnp.sum((self._local(x) - nbr.reference_position) ** 2, axis=1)
+
     def rebuild(self, x: Array, nbr: NeighborList) -> NeighborList:
         """Rebuild now, whatever the displacement (keeps the capacity)."""
         far = jnp.full_like(nbr.reference_position, jnp.inf)

@@ -262,23 +262,23 @@ class Simulation:
         tm = self.cfg.time
         n_frames = max(1, round(tm.settle / (self.save_every * self.params.dt)))
         step = fluid.make_step(self.params, self.neighbours, self.particles.tag)
-        keep = 1.0 - tm.settle_damping
         fluid_rows = jnp.asarray(self.particles.tag == Tag.FLUID)[:, None]
         neighbours, save_every = self.neighbours, self.save_every
 
-        def damped(carry, _):
-            state, nbr = step(*carry)
-            pt = state.particles
-            v = jnp.where(fluid_rows, pt.v * keep, pt.v)
-            return (
-                dataclasses.replace(state, particles=dataclasses.replace(pt, v=v)),
-                nbr,
-            ), None
+        def frame_fn(state, nbr, damping):
+            def damped(carry, _):
+                state, nbr = step(*carry)
+                pt = state.particles
+                v = jnp.where(fluid_rows, pt.v * (1.0 - damping), pt.v)
+                return (
+                    dataclasses.replace(state, particles=dataclasses.replace(pt, v=v)),
+                    nbr,
+                ), None
 
-        @jax.jit
-        def frame(state, nbr):
             nbr = neighbours.rebuild(state.particles.x, nbr)
             return lax.scan(damped, (state, nbr), None, length=save_every)[0]
+
+        frame = jax.jit(frame_fn)
 
         start = self.state
         held = dataclasses.replace(
@@ -286,7 +286,7 @@ class Simulation:
         )
         state, nbr = dataclasses.replace(start, bearings=held), self.nbr
         for _ in range(n_frames):
-            state, nbr = frame(state, nbr)
+            state, nbr = frame(state, nbr, tm.settle_damping)
             if overflowed(nbr):
                 self.extra_capacity += max(4, nbr.idx.shape[1] // 4)
                 self.reallocations += 1
@@ -337,6 +337,11 @@ class Simulation:
         parts = []
         if flags & Error.NAN:
             parts.append("a position, velocity or pressure became NaN")
+        if flags & Error.STALE_LIST:
+            parts.append(
+                "a particle moved more than skin/2 between neighbour-list rebuilds "
+                "(in-step rebuilds off): raise numerics.skin or save frames more often"
+            )
         if flags & Error.RUNAWAY:
             speed = np.sqrt(np.nansum(v * v, axis=1))
             i = int(np.nanargmax(np.where(active, speed, 0)))

@@ -35,6 +35,7 @@ class Error(enum.IntFlag):
     NAN = 1  # a position, velocity or pressure is not finite
     ESCAPED = 2  # a particle left the simulation domain
     RUNAWAY = 4  # a particle is faster than the runaway speed
+    STALE_LIST = 8  # moved > skin/2 with in-step rebuilds off (make_step)
 
 
 @jax.tree_util.register_dataclass

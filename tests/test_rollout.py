@@ -7,6 +7,7 @@ import pytest
 
 from emps_jax import config
 from emps_jax.rollout import Simulation, SimulationError, run_steps
+from emps_jax.state import Error
 
 TINY = [
     "numerics.l0=0.005715",
@@ -157,3 +158,14 @@ def test_skipping_dummy_and_wall_rows_changes_nothing_but_dummy_n():
         )
     dummy = sim.particles.tag == Tag.DUMMY
     np.testing.assert_allclose(a[0].particles.n[~dummy], b[0].particles.n[~dummy])
+    # with in-step rebuilds off (for vmap), the same while nothing moved skin/2;
+    # many more steps on the same list raise the stale-list flag
+    fixed = jax.jit(fluid.make_step(sim.params, sim.neighbours, update_list=False))
+    c = (sim.state, nbr)
+    for _ in range(20):
+        c = fixed(*c)
+    np.testing.assert_allclose(c[0].particles.x, b[0].particles.x, rtol=0, atol=1e-12)
+    assert int(c[0].error) == 0
+    for _ in range(400):
+        c = fixed(*c)
+    assert int(c[0].error) & int(Error.STALE_LIST)
