@@ -2,7 +2,9 @@
 t = 1.2 s and the box's trajectory, as in the seed paper's first case.
 
     python experiments/dam_break_body/dam_break_body.py [--set numerics.l0=...]
-Writes snapshots.png, trajectory.png and results.json here.
+Writes snapshots.png, trajectory.png and results.json here (with the case
+name appended for another case, e.g. ``--case dam_break_body_3d``, whose
+snapshots project the particles on the x-z plane).
 """
 
 from __future__ import annotations
@@ -29,7 +31,11 @@ def main():
     sim = Simulation.from_config(cfg)
     frames, stats = sim.run_to_arrays()
     t, bx, bq = frames["t"], frames["body_x"][:, 0], frames["body_q"][:, 0]
-    angle = 2 * np.degrees(np.arctan2(bq[:, 3], bq[:, 0]))  # about z
+    if sim.params.dim == 2:
+        angle = 2 * np.degrees(np.arctan2(bq[:, 3], bq[:, 0]))  # about z
+    else:  # the size of the rotation from the start, about any axis
+        angle = 2 * np.degrees(np.arccos(np.clip(np.abs(bq[:, 0]), 0.0, 1.0)))
+    suffix = "" if args.case == "dam_break_body_2d" else f"_{args.case}"
     tag = sim.particles.tag
     results = {
         "case": args.case,
@@ -42,7 +48,7 @@ def main():
         "finite": bool(np.isfinite(frames["x"]).all()),
     }
     print(json.dumps(results, indent=1))
-    (HERE / "results.json").write_text(json.dumps(results, indent=1))
+    (HERE / f"results{suffix}.json").write_text(json.dumps(results, indent=1))
 
     import matplotlib
 
@@ -65,19 +71,19 @@ def main():
         ax.set_ylabel("z (m)")
     axes[-1].set_xlabel("x (m)")
     fig.tight_layout()
-    fig.savefig(HERE / "snapshots.png")
+    fig.savefig(HERE / f"snapshots{suffix}.png")
     plt.close(fig)
 
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(5.5, 4.5), dpi=110, sharex=True)
     a1.plot(t, bx[:, 0], label="x")
-    a1.plot(t, bx[:, vert], label="z")
+    a1.plot(t, bx[:, vert], label="z" if vert == 2 else "y (vertical)")
     a1.set_ylabel("centre of mass (m)")
     a1.legend()
     a2.plot(t, angle)
     a2.set_ylabel("rotation (deg)")
     a2.set_xlabel("t (s)")
     fig.tight_layout()
-    fig.savefig(HERE / "trajectory.png")
+    fig.savefig(HERE / f"trajectory{suffix}.png")
 
 
 if __name__ == "__main__":
