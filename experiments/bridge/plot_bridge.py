@@ -71,7 +71,8 @@ def summary(run) -> dict:
         "weight_N": weight,
         "capacity_N": b.bearing_capacity * weight,
         "peak_uplift_N": float(run["peak_uplift"][-1]),
-        "peak_uplift_frames_N": float(fv[run["held"]].max()),
+        # frame 0 holds no load yet; frame values are means over the interval
+        "peak_uplift_frame_means_N": float(fv[1:][run["held"][1:]].max()),
         "peak_horizontal_N": float(run["peak_horizontal"][-1]),
         "failed": bool(np.isfinite(run["failed_time"])),
         "failed_time_s": run["failed_time"],
@@ -134,7 +135,14 @@ def plot_snapshots(run, path, times=None):
         ax.scatter(x[solid, 0], x[solid, vert], s=0.5, c="0.6", lw=0)
         fl = tag == Tag.FLUID
         ax.scatter(
-            x[fl, 0], x[fl, vert], s=0.8, c=p[fl], cmap="Blues", lw=0, vmin=0, vmax=2e3
+            x[fl, 0],
+            x[fl, vert],
+            s=1.0,
+            c=p[fl],
+            cmap="Blues",
+            lw=0,
+            vmin=-1e3,
+            vmax=2e3,
         )
         rb = tag == Tag.RIGID
         ax.scatter(x[rb, 0], x[rb, vert], s=2, c="tab:red", lw=0)
