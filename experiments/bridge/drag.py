@@ -2,8 +2,8 @@
 highway-bridge specification, uplift against hydrostatics.
 
 The deck of bridge_section_2d is held (F_d = inf) in a bore that submerges
-it. Over the quasi-steady window (from 0.15 s after the bore reaches the
-gauge, 0.25 s long, before the reflections return) the mean horizontal force
+it. Over the quasi-steady window (0.3 s long, from 0.15 s after the bore
+reaches the deck, so that the impact is over) the mean horizontal force
 is compared with 1/2 rho C_d u^2 D_w, C_d = 2.1 - 0.1 B/D (1 <= B/D < 8, JRA),
 u and the flow depth h measured at a gauge 0.25 m upstream of the deck, D_w =
 min(D, h - soffit) the wetted depth of the deck face. The mean vertical fluid
@@ -59,7 +59,10 @@ def main(argv=None):
     bore = analysis.dam_break_bore(b.reservoir_height, b.still_water, g)
     arrived = hu[:, 0] > b.still_water + 0.5 * (bore["h_m"] - b.still_water)
     t_arrive = float(t[np.argmax(arrived)])
-    window = (t >= t_arrive + 0.15) & (t <= t_arrive + 0.4)
+    # skip the bore's impact on the deck: it reaches the deck (x_gauge -> x)
+    # at about its speed U, then give the impact 0.15 s to pass
+    t0 = t_arrive + (b.x - x_gauge) / bore["U"] + 0.15
+    window = (t >= t0) & (t <= t0 + 0.3)
     h, u = hu[window, 0].mean(), hu[window, 1].mean()
     z_s = bridge.soffit(b, l0)
     deck = sim.particles.x[sim.particles.body == 0]
@@ -78,7 +81,7 @@ def main(argv=None):
         "settings": DEFAULT + args.set,
         "bore_stoker": bore,
         "t_arrive_s": t_arrive,
-        "window_s": [t_arrive + 0.15, t_arrive + 0.4],
+        "window_s": [t0, t0 + 0.3],
         "gauge_x_m": x_gauge,
         "u_m_s": float(u),
         "h_m": float(h),
@@ -95,11 +98,18 @@ def main(argv=None):
         "weight_N_per_m": mass * g,
         "particles": sim.n_particles,
         "wall_s": stats["wall_s"],
+        "series": {
+            "t": t.tolist(),
+            "F_x": fx.tolist(),
+            "F_z_fluid": fz_fluid.tolist(),
+            "gauge_h": hu[:, 0].tolist(),
+            "gauge_u": hu[:, 1].tolist(),
+        },
     }
     out = HERE / "results"
     out.mkdir(exist_ok=True)
     (out / "drag.json").write_text(json.dumps(result, indent=2))
-    print(json.dumps(result, indent=2))
+    print(json.dumps({k: v for k, v in result.items() if k != "series"}, indent=2))
     fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True, dpi=110)
     axes[0].plot(t, fx, lw=0.8, label="F_x (frame means)")
     axes[0].axhline(
