@@ -8,9 +8,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import tomllib
 
 from . import commands, config
+from .config import tomllib
 
 
 def _run(args) -> int:

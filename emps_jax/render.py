@@ -22,7 +22,8 @@ import math
 from pathlib import Path
 
 import matplotlib
-import tomllib
+
+from .config import tomllib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402

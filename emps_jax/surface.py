@@ -191,8 +191,7 @@ class Walls:
         ``scene.tank``, rounded to whole cells as ``scene.build`` does),
         checked against its wall particles: None when the first wall layer is
         not found l0/2 outside each face."""
-        import tomllib
-
+        from .config import tomllib
         from .state import Tag
 
         try:
