@@ -133,6 +133,24 @@ def _frame_views(f: h5py.File, source: str, dest: str, n_frames: int) -> None:
         f.create_virtual_dataset(f"{dest}/{k:06d}", layout)
 
 
+def _point_grid(coll, k: int, t: float, h5name: str, vertices, points, dim: int):
+    """One frame's grid in the temporal collection ``coll``: the points of
+    dataset ``points`` (count, dim) as Polyvertex cells ``vertices``."""
+    grid = ET.SubElement(coll, "Grid", Name=f"frame_{k:06d}", GridType="Uniform")
+    ET.SubElement(grid, "Time", Value=repr(float(t)))
+    topo = ET.SubElement(
+        grid,
+        "Topology",
+        TopologyType="Polyvertex",
+        NumberOfElements=str(vertices.shape[0]),
+        NodesPerElement="1",
+    )
+    _item(topo, h5name, vertices)
+    geo = ET.SubElement(grid, "Geometry", GeometryType="XY" if dim == 2 else "XYZ")
+    _item(geo, h5name, points)
+    return grid
+
+
 def write_xdmf(run_path) -> Path:
     """Write ``RUN.xdmf`` (and ``RUN_bodies.xdmf`` where there are bodies)
     beside the run file ``run_path``; adds ``frames/speed`` and the ``/xdmf``
@@ -160,22 +178,9 @@ def write_xdmf(run_path) -> Path:
         t = f["frames/t"][:]
         root, coll = _document("particles")
         for k in range(n_frames):
-            grid = ET.SubElement(
-                coll, "Grid", Name=f"frame_{k:06d}", GridType="Uniform"
+            grid = _point_grid(
+                coll, k, t[k], h5name, g["vertices"], g[f"x/{k:06d}"], dim
             )
-            ET.SubElement(grid, "Time", Value=repr(float(t[k])))
-            topo = ET.SubElement(
-                grid,
-                "Topology",
-                TopologyType="Polyvertex",
-                NumberOfElements=str(n),
-                NodesPerElement="1",
-            )
-            _item(topo, h5name, g["vertices"])
-            geo = ET.SubElement(
-                grid, "Geometry", GeometryType="XY" if dim == 2 else "XYZ"
-            )
-            _item(geo, h5name, g[f"x/{k:06d}"])
             _attribute(grid, "tag", h5name, f["particles/tag"])
             for label, name in (
                 ("pressure", "p"),
@@ -196,20 +201,15 @@ def write_xdmf(run_path) -> Path:
                 _frame_views(f, f"bodies/{name}", f"{VIEWS}/bodies/{name}", n_frames)
             root, coll = _document("bodies")
             for k in range(n_frames):
-                grid = ET.SubElement(
-                    coll, "Grid", Name=f"frame_{k:06d}", GridType="Uniform"
+                grid = _point_grid(
+                    coll,
+                    k,
+                    t[k],
+                    h5name,
+                    g["bodies/vertices"],
+                    g[f"bodies/x/{k:06d}"],
+                    3,
                 )
-                ET.SubElement(grid, "Time", Value=repr(float(t[k])))
-                topo = ET.SubElement(
-                    grid,
-                    "Topology",
-                    TopologyType="Polyvertex",
-                    NumberOfElements=str(nb),
-                    NodesPerElement="1",
-                )
-                _item(topo, h5name, g["bodies/vertices"])
-                geo = ET.SubElement(grid, "Geometry", GeometryType="XYZ")
-                _item(geo, h5name, g[f"bodies/x/{k:06d}"])
                 _attribute(grid, "body", h5name, g["bodies/index"])
                 for label, name in _BODY_VECTORS:
                     _attribute(

@@ -8,7 +8,6 @@ caller (moved particles and bodies), for tests that need known data fast.
 
 from __future__ import annotations
 
-import inspect
 from pathlib import Path
 
 import numpy as np
@@ -50,9 +49,6 @@ def state_run_file(path, case: str, sets, n_frames: int, edit=None):
     """
     cfg = config.load(case, list(sets))
     sim = Simulation.from_config(cfg)
-    extra = {}
-    if "densities" in inspect.signature(io.RunWriter.create).parameters:
-        extra["densities"] = [b.density for b in cfg.scene.bodies]
     writer = io.RunWriter.create(
         path,
         cfg,
@@ -61,7 +57,7 @@ def state_run_file(path, case: str, sets, n_frames: int, edit=None):
         sim.save_every,
         cfg.numerics.dtype,
         sim.state.bodies,
-        **extra,
+        sim.particles.densities,
     )
     frames = []
     for k in range(n_frames):

@@ -41,7 +41,6 @@ def load(path):
             out[k] = b[k][:, -1]  # the superstructure is the last body
         out["mass"] = float(b["mass"][-1])
         out["failed_time"] = float(b["failed_time"][-1])
-        out["frames_x"] = f["frames/x"]
         out["x_all"] = f["frames/x"][:]
         out["v_all"] = f["frames/v"][:]
         out["p_all"] = f["frames/p"][:]

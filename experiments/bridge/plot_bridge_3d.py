@@ -46,7 +46,6 @@ def main(argv=None):
         fail_k = int(np.argmax(~held)) if np.isfinite(failed) else len(t) - 1
         picks = sorted({max(0, fail_k - 3), fail_k + 2, len(t) - 1})
         frames = {k: f["frames/x"][k] for k in picks}
-        wall_s = None
     weight = mass * cfg.physics.g
     rng = np.random.default_rng(0)
     fluid = np.nonzero(tag == Tag.FLUID)[0]
@@ -151,7 +150,6 @@ def main(argv=None):
         "peak_horizontal_N": peak_h,
         "failed_time_s": failed if np.isfinite(failed) else None,
         "deck_displacement_end_m": (bx[-1] - bx[0]).tolist(),
-        "wall_s": wall_s,
     }
     (out / "bridge_3d_summary.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary, indent=2))
