@@ -371,6 +371,9 @@ class WaveBatch:
                 np.asarray(st.particles.x[rest]), np.asarray(ref.particles.x[rest])
             )
         tag = np.asarray(ref.particles.tag)
+        # rows of the padded layout (the tallest member's; the others' padding
+        # sits inside its fluid rows)
+        nb = dataclasses.replace(nb, rows=fluid.row_counts(tag)[1])
         mesh = mesh_for(len(heights), devices)
         body = int(ref.bodies.x.shape[0]) - 1
         out = cls(

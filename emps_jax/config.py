@@ -80,6 +80,9 @@ class Numerics:
     restitution: float = 0.2
     skin: float = 0.6  # Verlet skin, in l0
     capacity_multiplier: float = 1.3  # neighbour list head room
+    neighbour_builder: str = (
+        "auto"  # strips | jax-md | auto: strips from 20 000 particles
+    )
     runaway_speed: float = 4.0  # in u_max: a faster particle stops the run
 
 
@@ -385,6 +388,11 @@ def validate(cfg: Config) -> None:
     if nu.dtype not in ("float32", "float64"):
         raise ConfigError(
             f"numerics.dtype must be float32 or float64, got {nu.dtype!r}"
+        )
+    if nu.neighbour_builder not in ("auto", "strips", "jax-md"):
+        raise ConfigError(
+            "numerics.neighbour_builder must be auto, strips or jax-md, "
+            f"got {nu.neighbour_builder!r}"
         )
     if nu.pressure_density not in ("rho0", "local"):
         raise ConfigError(

@@ -1,55 +1,227 @@
-"""The one module that talks to jax-md: a dense Verlet neighbour list.
+"""Dense Verlet neighbour lists in jax-md's format, and their two builders.
 
-The list holds every pair closer than ``cutoff + skin``; it is rebuilt (inside
-jit, by jax-md's ``update``) only when some particle has moved more than
-``skin / 2`` since the last build. Positions are shifted by ``origin`` so that
-jax-md sees them in [0, box).
+The list (a jax-md ``NeighborList``, ``Dense`` format: ``idx`` (N, K), N marks
+an empty slot) holds every pair closer than ``cutoff + skin``; it is rebuilt
+inside jit only when some particle has moved more than ``skin / 2`` since the
+last build. Two builders fill it:
+
+* ``"strips"`` (default): particles are sorted by cell (cells of side
+  (cutoff + skin) / 2, x fastest); the cells a particle's neighbours can lie in
+  form 5 (2D) or 25 (3D) runs of 5 consecutive cells along x, each a contiguous
+  range of the sorted order, so candidates are read straight from the sort
+  without a padded per-cell table. Only the first ``rows`` particles get a row
+  (the moving ones and the walls; dummy walls need no sums of their own), the
+  others an empty one.
+* ``"jax-md"``: jax-md's cell list over every row (the reference; 2-3 times
+  slower to rebuild at 100 k particles on CPU, ``experiments/bench/profile.py``,
+  but it compiles about a second faster, so ``builder_for("auto", N)`` picks it
+  for small scenes).
+
+Both give the same pairs on the rows that have them (``tests/test_neighbours``).
+Positions are shifted by ``origin`` so that the search sees them in [0, box).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
+import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import Array
+from jax import Array, lax
 from jax_md import partition, space
 
 NeighborList = partition.NeighborList
+_PEC = partition.PartitionErrorCode
+CELLS_PER_REACH = 2
+BUILDERS = ("strips", "jax-md")
+AUTO_STRIPS_FROM = (
+    20_000  # particles; below, jax-md's builder compiles faster and runs as fast
+)
 
 
 @dataclasses.dataclass(frozen=True)
 class Neighbours:
-    """Static description of the search. cutoff, skin: m.  origin, box: (d,) m."""
+    """Static description of the search. cutoff, skin: m.  origin, box: (d,) m.
+    rows: particles that get a list (the leading ones; None: all).
+    builder: ``"strips"`` or ``"jax-md"`` (module docstring)."""
 
     cutoff: float
     skin: float
     origin: np.ndarray
     box: np.ndarray
     capacity_multiplier: float
+    rows: int | None = None
+    builder: str = "strips"
 
     def __post_init__(self):
-        displacement, _ = space.free()
+        if self.builder not in BUILDERS:
+            raise ValueError(
+                f"neighbour builder must be one of {BUILDERS}, got {self.builder!r}"
+            )
         r_list = self.cutoff + self.skin
-        # jax-md drops its cell list (O(N^2) search) when a side is under
-        # 3 cells; pad the box, harmless in free space (jax-md #195).
-        box = np.maximum(np.asarray(self.box, float), 3.05 * r_list)
-        fns = partition.neighbor_list(
-            displacement,
-            jnp.asarray(box),
-            r_cutoff=self.cutoff,
-            dr_threshold=self.skin,
-            capacity_multiplier=self.capacity_multiplier,
-            format=partition.Dense,
+        if self.builder == "jax-md":
+            displacement, _ = space.free()
+            # jax-md drops its cell list (O(N^2) search) when a side is under
+            # 3 cells; pad the box, harmless in free space (jax-md #195).
+            box = np.maximum(np.asarray(self.box, float), 3.05 * r_list)
+            fns = partition.neighbor_list(
+                displacement,
+                jnp.asarray(box),
+                r_cutoff=self.cutoff,
+                dr_threshold=self.skin,
+                capacity_multiplier=self.capacity_multiplier,
+                format=partition.Dense,
+            )
+            object.__setattr__(self, "_fns", fns)
+            return
+        side = r_list / CELLS_PER_REACH
+        dims = np.maximum(np.ceil(np.asarray(self.box, float) / side), 1).astype(int)
+        object.__setattr__(self, "_side", side)
+        object.__setattr__(self, "_dims", tuple(int(v) for v in dims))
+        object.__setattr__(self, "_update_fn", self._make_update())
+        # compiled once per list shape (allocations repeat in a run)
+        object.__setattr__(
+            self, "_longest", jax.jit(lambda x: self._candidates(x)[2].max())
         )
-        object.__setattr__(self, "_fns", fns)
+        object.__setattr__(self, "_count_jit", jax.jit(self._count, static_argnums=1))
+        object.__setattr__(
+            self, "_build_jit", jax.jit(self._build, static_argnums=(1, 2))
+        )
 
     def _local(self, x: Array) -> Array:
         return x - jnp.asarray(self.origin, dtype=x.dtype)
 
+    # --- the strip builder -------------------------------------------------
+
+    def _cells(self, x: Array) -> tuple[Array, Array]:
+        """(N, d) integer cell coordinates and (N,) cell ids (x fastest)."""
+        dims = jnp.asarray(self._dims)
+        c = jnp.clip(jnp.floor(x / self._side).astype(jnp.int32), 0, dims - 1)
+        strides = np.cumprod((1,) + self._dims[:-1])
+        return c, jnp.sum(c * jnp.asarray(strides, jnp.int32), axis=1)
+
+    def _candidates(self, x: Array):
+        """Per strip: the sorted order, each row's range start and length.
+        Returns order (N,), starts (R, S), lengths (R, S); x local (N, d)."""
+        n, dim = x.shape
+        rows = n if self.rows is None else self.rows
+        c, cell = self._cells(x)
+        order = jnp.argsort(cell, stable=True)
+        n_cells = math.prod(self._dims)
+        counts = jnp.bincount(cell, length=n_cells)
+        first = jnp.concatenate(
+            [jnp.zeros(1, jnp.int32), jnp.cumsum(counts, dtype=jnp.int32)]
+        )
+        m, nx = CELLS_PER_REACH, self._dims[0]
+        strides = jnp.asarray(np.cumprod((1,) + self._dims[:-1])[1:], jnp.int32)
+        shifts = jnp.asarray(
+            list(itertools.product(range(-m, m + 1), repeat=dim - 1)), jnp.int32
+        )  # (S, d - 1): the strips' offsets across x
+        cr = c[:rows]
+        lo = jnp.maximum(cr[:, 0] - m, 0)[:, None]
+        hi = jnp.minimum(cr[:, 0] + m, nx - 1)[:, None]
+        other = cr[:, None, 1:] + shifts  # (R, S, d - 1)
+        inside = jnp.all((other >= 0) & (other < jnp.asarray(self._dims[1:])), axis=2)
+        base = jnp.sum(jnp.clip(other, 0) * strides, axis=2)
+        starts = first[base + lo]
+        lengths = jnp.where(inside, first[base + hi + 1] - starts, 0)
+        return order, starts, lengths
+
+    def _build(self, x: Array, width: int, strip: int):
+        """Rebuild from local positions x (N, d): (idx (N, width), error code,
+        most neighbours of a row, longest strip). Streams over the strips."""
+        n = x.shape[0]
+        rows = n if self.rows is None else self.rows
+        order, starts, lengths = self._candidates(x)
+        r2_list = (self.cutoff + self.skin) ** 2
+        own = x[:rows]
+        me = jnp.arange(rows, dtype=jnp.int32)
+        slots = jnp.arange(strip, dtype=jnp.int32)
+
+        def one_strip(s, carry):
+            idx, count = carry
+            at = starts[:, s, None] + slots
+            j = order[jnp.minimum(at, n - 1)]
+            dx = x[j] - own[:, None, :]
+            near = (slots < lengths[:, s, None]) & (j != me[:, None])
+            near &= jnp.sum(dx * dx, axis=-1) < r2_list
+            slot = count[:, None] + jnp.cumsum(near, axis=1, dtype=jnp.int32) - 1
+            slot = jnp.where(near, slot, width)  # out of range: dropped
+            idx = idx.at[me[:, None], slot].set(j.astype(jnp.int32), mode="drop")
+            return idx, count + jnp.sum(near, axis=1, dtype=jnp.int32)
+
+        idx0 = jnp.full((rows, width), n, jnp.int32)
+        count0 = jnp.zeros(rows, jnp.int32)
+        idx, count = lax.fori_loop(0, starts.shape[1], one_strip, (idx0, count0))
+        idx = jnp.concatenate([idx, jnp.full((n - rows, width), n, jnp.int32)])
+        most = jnp.max(count, initial=0)
+        longest = jnp.max(lengths, initial=0)
+        code = jnp.where(most > width, int(_PEC.NEIGHBOR_LIST_OVERFLOW), 0)
+        code |= jnp.where(longest > strip, int(_PEC.CELL_LIST_OVERFLOW), 0)
+        return idx, code.astype(jnp.uint8), most, longest
+
+    def _count(self, x: Array, strip: int):
+        """(most neighbours of a row, longest strip) at local positions x,
+        without building the list (for ``allocate``)."""
+        n = x.shape[0]
+        rows = n if self.rows is None else self.rows
+        order, starts, lengths = self._candidates(x)
+        r2_list = (self.cutoff + self.skin) ** 2
+        slots = jnp.arange(strip, dtype=jnp.int32)
+        me = jnp.arange(rows, dtype=jnp.int32)
+
+        def one_strip(s, count):
+            j = order[jnp.minimum(starts[:, s, None] + slots, n - 1)]
+            dx = x[j] - x[:rows, None, :]
+            near = (slots < lengths[:, s, None]) & (j != me[:, None])
+            near &= jnp.sum(dx * dx, axis=-1) < r2_list
+            return count + jnp.sum(near, axis=1, dtype=jnp.int32)
+
+        count = lax.fori_loop(0, starts.shape[1], one_strip, jnp.zeros(rows, jnp.int32))
+        return jnp.max(count, initial=0), jnp.max(lengths, initial=0)
+
+    def _make_update(self):
+        half2 = (0.5 * self.skin) ** 2
+
+        def rebuild(x, nbr):
+            idx, code, _, _ = self._build(x, nbr.max_occupancy, nbr.cell_list_capacity)
+            error = partition.PartitionError(nbr.error.code | code)
+            return dataclasses.replace(nbr, idx=idx, reference_position=x, error=error)
+
+        def update(x, nbr):
+            far = jnp.max(jnp.sum((x - nbr.reference_position) ** 2, axis=1)) > half2
+            return lax.cond(far, rebuild, lambda x, nbr: nbr, x, nbr)
+
+        update.rebuild = rebuild
+        return update
+
+    # --- the interface -----------------------------------------------------
+
     def allocate(self, x: Array, extra_capacity: int = 0) -> NeighborList:
-        """Build a list sized for positions x (N, d) (host side, not jittable)."""
-        return self._fns.allocate(self._local(x), extra_capacity=extra_capacity)
+        """Build a list sized for positions x (N, d) (host side, not jittable):
+        capacity_multiplier times the largest row, plus extra_capacity."""
+        x = self._local(jnp.asarray(x))
+        if self.builder == "jax-md":
+            return self._fns.allocate(x, extra_capacity=extra_capacity)
+        longest = max(int(self._longest(x)), 1)
+        strip = int(math.ceil(longest * self.capacity_multiplier)) + extra_capacity
+        most = int(self._count_jit(x, strip)[0])
+        width = int(math.ceil(most * self.capacity_multiplier)) + extra_capacity
+        idx, code, _, _ = self._build_jit(x, width, strip)
+        return partition.NeighborList(
+            idx=idx,
+            reference_position=x,
+            error=partition.PartitionError(code),
+            cell_list_capacity=strip,
+            max_occupancy=width,
+            format=partition.Dense,
+            cell_size=self._side,
+            cell_list_fn=None,
+            update_fn=self._update_fn,
+        )
 
     def update(self, x: Array, nbr: NeighborList) -> NeighborList:
         """Rebuild within the allocated capacity if anything moved > skin/2."""
@@ -61,8 +233,19 @@ class Neighbours:
 
     def rebuild(self, x: Array, nbr: NeighborList) -> NeighborList:
         """Rebuild now, whatever the displacement (keeps the capacity)."""
-        far = jnp.full_like(nbr.reference_position, jnp.inf)
-        return nbr.set(reference_position=far).update(self._local(x))
+        if self.builder == "jax-md":
+            far = jnp.full_like(nbr.reference_position, jnp.inf)
+            return nbr.set(reference_position=far).update(self._local(x))
+        return self._update_fn.rebuild(self._local(x), nbr)
+
+
+def builder_for(choice: str, n_particles: int) -> str:
+    """The builder that ``numerics.neighbour_builder`` names; ``auto``: strips
+    from AUTO_STRIPS_FROM particles (where they run several times faster),
+    jax-md below (about a second less compilation per list shape, same speed)."""
+    if choice != "auto":
+        return choice
+    return "strips" if n_particles >= AUTO_STRIPS_FROM else "jax-md"
 
 
 def overflowed(nbr: NeighborList) -> bool:

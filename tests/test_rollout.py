@@ -169,3 +169,19 @@ def test_skipping_dummy_and_wall_rows_changes_nothing_but_dummy_n():
     for _ in range(400):
         c = fixed(*c)
     assert int(c[0].error) & int(Error.STALE_LIST)
+
+
+def test_strip_builder_run_equals_jax_md_run():
+    """A whole chunked run (rebuilds inside the step, reallocation as needed)
+    with the strip builder gives jax-md's run to round-off: the lists hold the
+    same pairs, only their order in a row differs."""
+    a = tiny("numerics.neighbour_builder='strips'")
+    b = tiny("numerics.neighbour_builder='jax-md'")
+    assert a.neighbours.builder == "strips" and b.neighbours.builder == "jax-md"
+    fa, fb = collect(a), collect(b)
+    assert int(a.state.rebuilds) == int(b.state.rebuilds) > 4
+    scale = np.max(np.abs(fb["v"]))
+    err = np.max(np.abs(fa["v"] - fb["v"])) / scale
+    print(f"max velocity difference {err:.1e} of the largest speed")
+    assert err < 1e-9
+    np.testing.assert_allclose(fa["x"], fb["x"], rtol=0, atol=1e-12)
