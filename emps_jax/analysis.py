@@ -119,3 +119,22 @@ def drag_coefficient_jra(width: float, depth: float) -> float:
     if ratio < 1:
         raise ValueError(f"B/D = {ratio:.3g} < 1 is outside the rule's range")
     return 2.1 - 0.1 * ratio if ratio < 8 else 1.3
+
+
+def probe_pressure(
+    x: np.ndarray, tag: np.ndarray, p: np.ndarray, point, radius: float
+) -> float:
+    """A pressure sensor at ``point`` (d,) m: the mean pressure of the fluid
+    and wall particles within ``radius`` m of it, Pa (0 if none: the sensor is
+    dry). x (N, d), tag (N,), p (N,) of one frame."""
+    near = (tag == Tag.FLUID) | (tag == Tag.WALL)
+    near &= np.sum((x - np.asarray(point)) ** 2, axis=1) < radius**2
+    return float(p[near].mean()) if near.any() else 0.0
+
+
+def running_mean(y: np.ndarray, width: int) -> np.ndarray:
+    """Centred running mean of ``width`` samples (shorter at the ends)."""
+    if width <= 1:
+        return np.asarray(y, float)
+    kernel = np.ones(width)
+    return np.convolve(y, kernel, "same") / np.convolve(np.ones(len(y)), kernel, "same")

@@ -22,7 +22,7 @@ def base(**sections):
 
 def test_builtin_cases_load():
     cases = config.builtin_cases()
-    for name in ("dam_break_2d", "dam_break_3d", "hydrostatic_2d"):
+    for name in ("dam_break_2d", "dam_break_3d", "hydrostatic_2d", "lobovsky_2d"):
         assert name in cases
         cfg = config.load(name)
         assert cfg.name == name
