@@ -7,9 +7,12 @@ Each case runs in its own process (so that peak RSS is its own). Two kinds:
   x = 2.6 a), with every rebuild it needs; frames every 0.005 s.
 * ``window``: a fixed number of steps from rest, frames every 50 steps. Little
   moves yet, so motion triggers almost no rebuild; the table adds the measured
-  cost of one rebuild at the rate seen in the real run (steps per rebuild do
-  not depend on resolution, since both dt and the skin scale with l0) and
-  prints that projection beside the measured rate.
+  cost of one rebuild at the rate seen in a real run of the same dimension
+  (steps per rebuild do not depend on resolution, since both dt and the skin
+  scale with l0) and prints that projection beside the measured rate.
+
+The default cases are all real runs; ``--window`` adds the window kind (and
+``--builder jax-md`` measures with jax-md's own list builder).
 
 The first chunk (compilation) is timed apart. Particle-steps count every
 particle in the step (fluid, wall and dummy), as the peers' figures do.
@@ -31,10 +34,10 @@ from pathlib import Path
 HERE = Path(__file__).parent
 A = 0.05715
 CASES = [  # name, case, a/l0, steps timed (0: real run to T = 2)
-    ("2d_24k", "dam_break_2d", 100, 0),
-    ("2d_90k", "dam_break_2d", 200, 400),
-    ("3d_100k", "dam_break_3d", 23, 100),
+    ("2d_90k", "dam_break_2d", 200, 0),
+    ("3d_100k", "dam_break_3d", 23, 0),
 ]
+WINDOWS = [("2d_90k", "dam_break_2d", 200, 400), ("3d_100k", "dam_break_3d", 23, 100)]
 
 
 def rebuild_ms(sim) -> float:
@@ -52,7 +55,7 @@ def rebuild_ms(sim) -> float:
     return 1e3 * best
 
 
-def one(case: str, a_over_l0: int, steps: int, dtype: str) -> dict:
+def one(case: str, a_over_l0: int, steps: int, dtype: str, builder: str) -> dict:
     import jax
 
     from emps_jax import config
@@ -71,6 +74,7 @@ def one(case: str, a_over_l0: int, steps: int, dtype: str) -> dict:
         f"scene.tank={tank}",
         "time.frames_per_chunk=2",
         "time.t_end=1.0",
+        f"numerics.neighbour_builder='{builder}'",
     ] + ([block] if block else [])
     cfg = config.load(case, overrides)
     probe = Simulation.from_config(cfg)
@@ -102,6 +106,7 @@ def one(case: str, a_over_l0: int, steps: int, dtype: str) -> dict:
         "particle_steps_per_s": round(stats["particle_steps_per_s"]),
         "ms_per_step": round(1e3 * stats["wall_s"] / stats["steps"], 2),
         "kind": "window" if steps else "real",
+        "builder": builder,
         "rebuilds": int(sim.state.rebuilds) - r0,
         "forced_rebuilds": stats["steps"] // sim.save_every,
         "rebuild_ms": round(rebuild_ms(sim), 1),
@@ -118,57 +123,87 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="2D 24k float32 only")
     ap.add_argument("--one", nargs=4, metavar=("CASE", "A_OVER_L0", "STEPS", "DTYPE"))
+    ap.add_argument("--window", action="store_true", help="add the window runs")
+    ap.add_argument("--builder", default="strips", choices=["strips", "jax-md"])
+    ap.add_argument("--dtypes", nargs="+", default=["float32", "float64"])
+    ap.add_argument(
+        "--append", action="store_true", help="add rows to the results already there"
+    )
+    ap.add_argument(
+        "--only",
+        nargs="+",
+        help="only these runs, as NAME:KIND:DTYPE (2d_90k:window:float64)",
+    )
     ap.add_argument("--out", default=str(HERE / "results.json"))
     args = ap.parse_args()
     if args.one:
         c, res, steps, dtype = args.one
-        print(json.dumps(one(c, int(res), int(steps), dtype)))
+        print(json.dumps(one(c, int(res), int(steps), dtype, args.builder)))
         return
     rows = []
-    cases = [(n, c, r, 600) for n, c, r, _ in CASES[:1]] if args.quick else CASES
-    for name, case, res, steps in cases:
-        for dtype in ("float32",) if args.quick else ("float32", "float64"):
-            out = subprocess.run(
-                [sys.executable, __file__, "--one", case, str(res), str(steps), dtype],
-                capture_output=True,
-                text=True,
-            )
-            if out.returncode != 0:
-                print(out.stderr[-2000:], file=sys.stderr)
-                continue
-            row = json.loads(out.stdout.strip().splitlines()[-1])
-            row["name"] = name
-            rows.append(row)
-            print(
-                f"{name:8s} {dtype:8s} {row['kind']:6s} N = {row['particles']:7d}  "
-                f"{row['particle_steps_per_s'] / 1e6:6.2f} M particle-steps/s  {row['ms_per_step']:7.1f} ms/step  "
-                f"{row['rebuilds']} + {row['forced_rebuilds']} rebuilds in {row['steps']} steps "
-                f"({row['rebuild_ms']} ms each)  peak {row['peak_rss_mib']} MiB",
-                flush=True,
-            )
+    if args.append and Path(args.out).exists():
+        rows = json.loads(Path(args.out).read_text())["rows"]
+    cases = CASES + (WINDOWS if args.window or args.only else [])
+    if args.quick:
+        cases, args.dtypes = [("2d_24k", "dam_break_2d", 100, 600)], ["float32"]
+    # float32 first everywhere, so that an interrupted run has the headline rows
+    todo = [(d, c) for d in args.dtypes for c in cases]
+    if args.only:
+        kind = {True: "window", False: "real"}
+        todo = [(d, c) for d, c in todo if f"{c[0]}:{kind[c[3] > 0]}:{d}" in args.only]
+    for dtype, (name, case, res, steps) in todo:
+        out = subprocess.run(
+            [sys.executable, __file__, "--one", case, str(res), str(steps), dtype]
+            + ["--builder", args.builder],
+            capture_output=True,
+            text=True,
+        )
+        if out.returncode != 0:
+            print(out.stderr[-2000:], file=sys.stderr)
+            continue
+        row = json.loads(out.stdout.strip().splitlines()[-1])
+        row["name"] = name
+        rows.append(row)
+        print(
+            f"{name:8s} {dtype:8s} {row['kind']:6s} N = {row['particles']:7d}  "
+            f"{row['particle_steps_per_s'] / 1e6:6.2f} M particle-steps/s  {row['ms_per_step']:7.1f} ms/step  "
+            f"{row['rebuilds']} + {row['forced_rebuilds']} rebuilds in {row['steps']} steps "
+            f"({row['rebuild_ms']} ms each)  peak {row['peak_rss_mib']} MiB",
+            flush=True,
+        )
+        write(rows, args.out)
+    print(Path(args.out).with_suffix(".md").read_text())
+
+
+def write(rows: list[dict], out: str) -> None:
+    """Results so far: JSON and a markdown table beside it."""
     real = [r for r in rows if r["kind"] == "real"]
     interval = {
-        r["dtype"]: r["steps"] / max(1, r["rebuilds"] + r["forced_rebuilds"])
+        (r["dim"], r["dtype"]): r["steps"]
+        / max(1, r["rebuilds"] + r["forced_rebuilds"])
         for r in real
     }
     for r in rows:
-        if r["kind"] == "window" and r["dtype"] in interval:
+        same_dim = [v for (d, _), v in interval.items() if d == r["dim"]]
+        if r["kind"] == "window" and same_dim:
             # replace the window's forced rebuilds by the real run's rebuild rate
             ms = r["ms_per_step"] - r["rebuild_ms"] * r["forced_rebuilds"] / r["steps"]
-            ms += r["rebuild_ms"] / interval[r["dtype"]]
-            r["steps_per_rebuild_real"] = round(interval[r["dtype"]], 1)
+            # steps per rebuild: of the real run in this precision, else the other
+            every = interval.get((r["dim"], r["dtype"]), same_dim[0])
+            ms += r["rebuild_ms"] / every
+            r["steps_per_rebuild_real"] = round(every, 1)
             r["projected_ms_per_step"] = round(ms, 2)
             r["projected_particle_steps_per_s"] = round(r["particles"] / ms * 1e3)
     meta = {
         "machine": platform.processor() or platform.machine(),
         "python": platform.python_version(),
     }
-    Path(args.out).write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    Path(out).write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     lines = [
-        "| case | dtype | run | particles | M particle-steps/s measured | ms/step "
+        "| case | dtype | builder | run | particles | M particle-steps/s measured | ms/step "
         "| rebuilds (motion + frame) / steps | ms per rebuild "
         "| M particle-steps/s at the real-run rebuild rate | peak RSS MiB |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         proj = r.get("projected_particle_steps_per_s")
@@ -178,13 +213,12 @@ def main():
             else ("(measured)" if r["kind"] == "real" else "-")
         )
         lines.append(
-            f"| {r['name']} | {r['dtype']} | {r['kind']} | {r['particles']} "
+            f"| {r['name']} | {r['dtype']} | {r['builder']} | {r['kind']} | {r['particles']} "
             f"| {r['particle_steps_per_s'] / 1e6:.2f} | {r['ms_per_step']} "
             f"| {r['rebuilds']} + {r['forced_rebuilds']} / {r['steps']} | {r['rebuild_ms']} "
             f"| {proj} | {r['peak_rss_mib']} |"
         )
-    Path(args.out).with_suffix(".md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    Path(out).with_suffix(".md").write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":
