@@ -34,6 +34,7 @@ from pathlib import Path
 HERE = Path(__file__).parent
 A = 0.05715
 CASES = [  # name, case, a/l0, steps timed (0: real run to T = 2)
+    ("2d_24k", "dam_break_2d", 100, 0),
     ("2d_90k", "dam_break_2d", 200, 0),
     ("3d_100k", "dam_break_3d", 23, 0),
 ]
@@ -55,7 +56,9 @@ def rebuild_ms(sim) -> float:
     return 1e3 * best
 
 
-def one(case: str, a_over_l0: int, steps: int, dtype: str, builder: str) -> dict:
+def one(
+    case: str, a_over_l0: int, steps: int, dtype: str, builder: str, skin=None
+) -> dict:
     import jax
 
     from emps_jax import config
@@ -76,6 +79,7 @@ def one(case: str, a_over_l0: int, steps: int, dtype: str, builder: str) -> dict
         "time.t_end=1.0",
         f"numerics.neighbour_builder='{builder}'",
     ] + ([block] if block else [])
+    overrides += [] if skin is None else [f"numerics.skin={skin}"]
     cfg = config.load(case, overrides)
     probe = Simulation.from_config(cfg)
     save_dt = 50 * probe.params.dt if steps else 0.005
@@ -107,6 +111,7 @@ def one(case: str, a_over_l0: int, steps: int, dtype: str, builder: str) -> dict
         "ms_per_step": round(1e3 * stats["wall_s"] / stats["steps"], 2),
         "kind": "window" if steps else "real",
         "builder": builder,
+        "skin": cfg.numerics.skin,
         "rebuilds": int(sim.state.rebuilds) - r0,
         "forced_rebuilds": stats["steps"] // sim.save_every,
         "rebuild_ms": round(rebuild_ms(sim), 1),
@@ -125,6 +130,7 @@ def main():
     ap.add_argument("--one", nargs=4, metavar=("CASE", "A_OVER_L0", "STEPS", "DTYPE"))
     ap.add_argument("--window", action="store_true", help="add the window runs")
     ap.add_argument("--builder", default="strips", choices=["strips", "jax-md"])
+    ap.add_argument("--skin", type=float, help="Verlet skin in l0 (default: config)")
     ap.add_argument("--dtypes", nargs="+", default=["float32", "float64"])
     ap.add_argument(
         "--append", action="store_true", help="add rows to the results already there"
@@ -138,7 +144,7 @@ def main():
     args = ap.parse_args()
     if args.one:
         c, res, steps, dtype = args.one
-        print(json.dumps(one(c, int(res), int(steps), dtype, args.builder)))
+        print(json.dumps(one(c, int(res), int(steps), dtype, args.builder, args.skin)))
         return
     rows = []
     if args.append and Path(args.out).exists():
@@ -154,7 +160,8 @@ def main():
     for dtype, (name, case, res, steps) in todo:
         out = subprocess.run(
             [sys.executable, __file__, "--one", case, str(res), str(steps), dtype]
-            + ["--builder", args.builder],
+            + ["--builder", args.builder]
+            + ([] if args.skin is None else ["--skin", str(args.skin)]),
             capture_output=True,
             text=True,
         )
@@ -200,10 +207,10 @@ def write(rows: list[dict], out: str) -> None:
     }
     Path(out).write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     lines = [
-        "| case | dtype | builder | run | particles | M particle-steps/s measured | ms/step "
+        "| case | dtype | builder | skin/l0 | run | particles | M particle-steps/s measured | ms/step "
         "| rebuilds (motion + frame) / steps | ms per rebuild "
         "| M particle-steps/s at the real-run rebuild rate | peak RSS MiB |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         proj = r.get("projected_particle_steps_per_s")
@@ -213,7 +220,8 @@ def write(rows: list[dict], out: str) -> None:
             else ("(measured)" if r["kind"] == "real" else "-")
         )
         lines.append(
-            f"| {r['name']} | {r['dtype']} | {r['builder']} | {r['kind']} | {r['particles']} "
+            f"| {r['name']} | {r['dtype']} | {r['builder']} | {r.get('skin', 0.6)} "
+            f"| {r['kind']} | {r['particles']} "
             f"| {r['particle_steps_per_s'] / 1e6:.2f} | {r['ms_per_step']} "
             f"| {r['rebuilds']} + {r['forced_rebuilds']} / {r['steps']} | {r['rebuild_ms']} "
             f"| {proj} | {r['peak_rss_mib']} |"
