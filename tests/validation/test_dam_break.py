@@ -5,7 +5,6 @@ The coarse checks run in CI; ``-m slow`` runs the resolutions of the issue."""
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 sys.path.insert(
@@ -42,7 +41,8 @@ def test_hydrostatic_floor_pressure():
     r = hydrostatic.run(["numerics.l0=0.005", "time.t_end=2.0"])
     print({k: v for k, v in r.items() if not k.startswith("_")})
     assert abs(r["p_floor_error"]) <= 0.05
-    assert np.isfinite(r["max_speed_all"])
+    # the fluid stays at rest over the 2 s (issue 2: under 2 % of sqrt(gH))
+    assert r["max_speed_over_sqrt_gH"] < 0.02
 
 
 @pytest.mark.slow
