@@ -130,24 +130,28 @@ class Neighbours:
         lengths = jnp.where(inside, first[base + hi + 1] - starts, 0)
         return order, starts, lengths
 
+    def _strip_pairs(self, x, order, start, length, strip: int):
+        """The candidates of one strip for each row: j (R, strip) particle
+        indices and near (R, strip), true for a real pair inside the list's
+        reach. start, length: (R,) the strip's range in the sorted order."""
+        n, rows = x.shape[0], start.shape[0]
+        slots = jnp.arange(strip, dtype=jnp.int32)
+        j = order[jnp.minimum(start[:, None] + slots, n - 1)]
+        dx = x[j] - x[:rows, None, :]
+        near = (slots < length[:, None]) & (j != jnp.arange(rows)[:, None])
+        return j, near & (jnp.sum(dx * dx, axis=-1) < (self.cutoff + self.skin) ** 2)
+
     def _build(self, x: Array, width: int, strip: int):
         """Rebuild from local positions x (N, d): (idx (N, width), error code,
         most neighbours of a row, longest strip). Streams over the strips."""
         n = x.shape[0]
         rows = n if self.rows is None else self.rows
         order, starts, lengths = self._candidates(x)
-        r2_list = (self.cutoff + self.skin) ** 2
-        own = x[:rows]
         me = jnp.arange(rows, dtype=jnp.int32)
-        slots = jnp.arange(strip, dtype=jnp.int32)
 
         def one_strip(s, carry):
             idx, count = carry
-            at = starts[:, s, None] + slots
-            j = order[jnp.minimum(at, n - 1)]
-            dx = x[j] - own[:, None, :]
-            near = (slots < lengths[:, s, None]) & (j != me[:, None])
-            near &= jnp.sum(dx * dx, axis=-1) < r2_list
+            j, near = self._strip_pairs(x, order, starts[:, s], lengths[:, s], strip)
             slot = count[:, None] + jnp.cumsum(near, axis=1, dtype=jnp.int32) - 1
             slot = jnp.where(near, slot, width)  # out of range: dropped
             idx = idx.at[me[:, None], slot].set(j.astype(jnp.int32), mode="drop")
@@ -169,15 +173,9 @@ class Neighbours:
         n = x.shape[0]
         rows = n if self.rows is None else self.rows
         order, starts, lengths = self._candidates(x)
-        r2_list = (self.cutoff + self.skin) ** 2
-        slots = jnp.arange(strip, dtype=jnp.int32)
-        me = jnp.arange(rows, dtype=jnp.int32)
 
         def one_strip(s, count):
-            j = order[jnp.minimum(starts[:, s, None] + slots, n - 1)]
-            dx = x[j] - x[:rows, None, :]
-            near = (slots < lengths[:, s, None]) & (j != me[:, None])
-            near &= jnp.sum(dx * dx, axis=-1) < r2_list
+            _, near = self._strip_pairs(x, order, starts[:, s], lengths[:, s], strip)
             return count + jnp.sum(near, axis=1, dtype=jnp.int32)
 
         count = lax.fori_loop(0, starts.shape[1], one_strip, jnp.zeros(rows, jnp.int32))

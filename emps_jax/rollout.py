@@ -22,9 +22,8 @@ import numpy as np
 from jax import lax
 
 from . import fluid, scene
-from . import neighbours as neighbours_module
 from .config import Config
-from .neighbours import NeighborList, Neighbours, overflowed
+from .neighbours import NeighborList, Neighbours, builder_for, overflowed
 from .state import Error, State, Tag
 
 Frame = dict[str, np.ndarray]
@@ -68,9 +67,7 @@ class Simulation:
             box=sp.domain_hi - sp.domain_lo,
             capacity_multiplier=cfg.numerics.capacity_multiplier,
             rows=fluid.row_counts(sp.tag)[1],
-            builder=neighbours_module.builder_for(
-                cfg.numerics.neighbour_builder, len(sp.tag)
-            ),
+            builder=builder_for(cfg.numerics.neighbour_builder, len(sp.tag)),
         )
         save_every = round(cfg.time.save_dt / params.dt)
         n_frames = round(cfg.time.t_end / cfg.time.save_dt)
