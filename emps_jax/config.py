@@ -84,6 +84,9 @@ class Numerics:
         "auto"  # strips | jax-md | auto: strips from 20 000 particles
     )
     runaway_speed: float = 4.0  # in u_max: a faster particle stops the run
+    # list columns per iteration of the predictor and gradient sums; 0: auto
+    # (one fused pass for lists up to 64 wide, as in 2D; blocks of 8 beyond)
+    pair_block: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -409,6 +412,10 @@ def validate(cfg: Config) -> None:
         )
     if nu.wall_layers < 1:
         raise ConfigError(f"numerics.wall_layers must be >= 1, got {nu.wall_layers}")
+    if nu.pair_block < 0:
+        raise ConfigError(
+            f"numerics.pair_block must be >= 0 (0: auto), got {nu.pair_block}"
+        )
     if nu.capacity_multiplier < 1:
         raise ConfigError(
             f"numerics.capacity_multiplier must be >= 1, got {nu.capacity_multiplier}"

@@ -57,7 +57,6 @@ Typical use::
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import math
 from collections.abc import Callable
 
@@ -382,9 +381,7 @@ class Setup:
 
 
 def _make_step(setup: Setup, nbrs) -> fluid.StepFn:
-    if setup.tag is not None and "tag" in inspect.signature(fluid.make_step).parameters:
-        return fluid.make_step(setup.params, nbrs, tag=setup.tag)
-    return fluid.make_step(setup.params, nbrs)
+    return fluid.make_step(setup.params, nbrs, tag=setup.tag)
 
 
 def rollout(design: Design, state0: State, nbr0: NeighborList, setup: Setup) -> Trace:

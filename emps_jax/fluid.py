@@ -49,6 +49,7 @@ class FluidParams:
     runaway_speed: float  # m/s
     domain_lo: tuple[float, ...]
     domain_hi: tuple[float, ...]
+    pair_block: int = 0  # numerics.pair_block (0: auto, ``pair_block``)
 
     @property
     def courant(self) -> float:
@@ -118,6 +119,7 @@ def make_params(
         runaway_speed=nu.runaway_speed * u_max,
         domain_lo=tuple(float(v) for v in domain_lo),
         domain_hi=tuple(float(v) for v in domain_hi),
+        pair_block=nu.pair_block,
     )
 
 
@@ -132,7 +134,7 @@ def density_and_pressure(x, idx, tag, params: FluidParams, rows: int | None = No
     dummies and padding get P = 0. Returns (n, p), each (N,). ``rows``: only
     the first rows are evaluated (the others, dummies, get n = 0)."""
     rows = x.shape[0] if rows is None else rows
-    n = kernels.number_density(x, idx[:rows], tag, params.re_density, params.l0)
+    n = kernels.number_density(x, idx, tag, params.re_density, params.l0, rows)
     n = _pad_rows(n, x.shape[0])
     has_pressure = (tag == Tag.FLUID) | (tag == Tag.WALL) | (tag == Tag.RIGID)
     return n, pressure(n, params.ref_density.n0, params.rho0, params.c, has_pressure)
@@ -148,7 +150,11 @@ StepFn = Callable[[State, NeighborList], tuple[State, NeighborList]]
 
 
 def make_step(
-    params: FluidParams, neighbours: Neighbours, tag=None, update_list: bool = True
+    params: FluidParams,
+    neighbours: Neighbours,
+    tag=None,
+    update_list: bool = True,
+    block: int | None = None,
 ) -> StepFn:
     """The jittable E-MPS step for ``params``; see the module docstring.
     ``tag`` (N,) (host array, optional): the particles' tags, from which the
@@ -158,7 +164,9 @@ def make_step(
     ``update_list`` False: the step never rebuilds the list itself (for
     ``vmap``, where jax-md's conditional rebuild would run in every step);
     the caller rebuilds it, and a particle that moved more than skin/2 since
-    the last build raises ``Error.STALE_LIST``."""
+    the last build raises ``Error.STALE_LIST``. ``block``: list columns that
+    the predictor and gradient passes visit at once (``kernels.field_sum``;
+    None: ``pair_block(params.pair_block, K)`` for a list K wide)."""
     dt, dim = params.dt, params.dim
     safe_r = params.l0
     rows = None if tag is None else row_counts(tag)
@@ -172,6 +180,8 @@ def make_step(
         fluid = tag == Tag.FLUID
         moving = fluid | (tag == Tag.RIGID)  # bodies move as fluid first (13)
         members = state.members
+        width = nbr.idx.shape[1]
+        columns = pair_block(params.pair_block, width) if block is None else block
 
         # 1-2. collision guard and predictor at r^k, in one pass over the pairs.
         ref0 = nbr.reference_position
@@ -180,8 +190,8 @@ def make_step(
         ref1 = nbr.reference_position
 
         # (only the terms that are switched on are summed)
-        def predictor_terms(pairs):
-            dv = v[pairs.j] - pairs.own(v)
+        def predictor_terms(pairs, v_i, v_j):
+            dv = v_j - v_i
             terms = {}
             if params.nu > 0:
                 terms["lap"] = kernels.laplacian_term(pairs, dv, params.re_laplacian)
@@ -199,8 +209,8 @@ def make_step(
             )
             if on
         }
-        sums = kernels.pair_sum(
-            x, nbr.idx[:n_moving], tag, safe_r, predictor_terms, init
+        sums = kernels.field_sum(
+            predictor_terms, x, v, tag, nbr.idx, n_moving, init, safe_r, columns
         )
         sums = {k: _pad_rows(a, n_all) for k, a in sums.items()}
         lap_scale = 2.0 * dim / (params.ref_laplacian.lambda0 * params.ref_laplacian.n0)
@@ -223,12 +233,14 @@ def make_step(
         # 4. pressure gradient (2) and correction.
         grad_p = kernels.pressure_gradient(
             x_star,
-            nbr.idx[:n_moving],
+            nbr.idx,
             tag,
             p,
             params.re_gradient,
             params.ref_gradient,
             safe_r,
+            n_moving,
+            columns,
         )
         grad_p = _pad_rows(grad_p, n_all)
         if params.local_density:
@@ -286,6 +298,22 @@ def make_step(
         )
 
     return step
+
+
+FUSED_UP_TO_WIDTH = 64  # list columns: one fused pass up to, blocks of 8 beyond
+
+
+def pair_block(setting: int, width: int) -> int:
+    """List columns per iteration of the predictor and gradient passes for a
+    list ``width`` columns wide: ``setting`` (``numerics.pair_block``) if
+    positive, else one fused pass up to ``FUSED_UP_TO_WIDTH`` columns (2D
+    lists, 26-40 wide: 1.2-1.8x faster steps than one column at a time from
+    2 000 to 90 000 particles, and a reverse pass 1.5x faster) and blocks of 8
+    beyond (3D lists, about 100 wide: 1.2x faster than fused or 4, 1.3x
+    faster than one column); ``experiments/bench/blocks.py``."""
+    if setting > 0:
+        return setting
+    return kernels.FUSED if width <= FUSED_UP_TO_WIDTH else 8
 
 
 def _pad_rows(a, n: int):

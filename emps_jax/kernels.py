@@ -3,9 +3,10 @@ number density (9), pressure gradient (2), Laplacian (3) and the collision guard
 
 Radii ``re`` are in metres. Neighbour sums run over a dense (N, K) index array
 ``idx`` in jax-md's convention: ``idx[i, k] == N`` marks an empty slot. They
-visit one column of ``idx`` at a time (``pair_sum``), so that no (N, K)
-intermediate is ever stored: on CPU this runs several times faster than
-gathering (N, K, d) blocks, because every pass streams through memory once.
+visit the columns of ``idx`` in blocks (``field_sum``): one column at a time
+stores no (N, K) intermediate and streams through memory once per column,
+the fastest forward pass on CPU at 10^5 particles; one fused (N, K) pass is
+faster for small scenes and in reverse mode.
 """
 
 from __future__ import annotations
@@ -103,23 +104,56 @@ def pairs_of(x: Array, idx: Array, tag: Array, safe_r: float) -> Pairs:
     return Pairs(dx=dx, r=r, valid=valid, j=j, tag_j=tag[j])
 
 
-def pair_sum(x: Array, idx: Array, tag: Array, safe_r: float, term, init=None):
-    """sum over neighbours of term(pairs), for idx (R, K): (R, ...) sums.
+def _column(x, fields, tag, idx_col, rows: int, safe_r: float):
+    """Pairs of the first ``rows`` particles with the neighbours in a block of
+    columns (rows, b) of the list, and the fields at both ends:
+    (pairs, own (rows, 1, ...), nb (rows, b, ...))."""
+    pairs = pairs_of(x, idx_col, tag, safe_r)
+    own = jax.tree.map(lambda a: _expand(a[:rows]), fields)
+    nb = jax.tree.map(lambda a: a[pairs.j], fields)
+    return pairs, own, nb
 
-    ``term`` maps ``Pairs`` to a pytree of (N, K, ...) arrays; all its leaves
-    are reduced over K in one fused pass. With ``init`` given, the sum instead
-    visits one column at a time (``lax.fori_loop``, leaves shaped like init).
+
+def _expand(a):
+    """(R, ...) -> (R, 1, ...): a row's value against its block of pairs."""
+    return a.reshape(a.shape[:1] + (1,) + a.shape[1:])
+
+
+def _blocks(idx, block: int):
+    """(R, K) -> (ceil(K / b), R, b): the list's columns in blocks of b,
+    padded with empty slots (the largest index + 1 marks one, as N does)."""
+    r, k = idx.shape
+    nb = -(-k // block)
+    pad = jnp.full((r, nb * block - k), jnp.iinfo(idx.dtype).max, idx.dtype)
+    return jnp.concatenate([idx, pad], axis=1).reshape(r, nb, block).transpose(1, 0, 2)
+
+
+def field_sum(term, x, fields, tag, idx, rows: int, init, safe_r: float, block=1):
+    """sum over neighbours of term(pairs, f_i, f_j) for the first ``rows`` rows
+    of idx; returns a pytree shaped like ``init`` (rows, ...).
+
+    fields: a pytree of per-particle arrays (N, ...) (velocities, pressures)
+    that ``term`` sees at the pair's own end (f_i, (rows, 1, ...)) and at its
+    neighbours (f_j, (rows, b, ...)); x: (N, d); idx: (R_list, K), R_list >= rows.
+
+    block: list columns visited at once (``lax.fori_loop`` over blocks of b
+    columns; b >= K: one fused pass over the whole list). One column at a
+    time streams through memory once per column and is the fastest forward
+    pass at 10^5 particles on CPU; at a few thousand particles the per-
+    iteration cost dominates and one fused pass is faster, in reverse mode
+    above all (``experiments/bench/blocks.py``).
     """
-    if init is None:
-        pairs = pairs_of(x, idx, tag, safe_r)
-        return jax.tree.map(lambda a: jnp.sum(a, axis=1), term(pairs))
-    idx_t = idx.T
+    k = idx.shape[1]
+    if block >= k:
+        out = term(*_column(x, fields, tag, idx[:rows], rows, safe_r))
+        return jax.tree.map(lambda a, o: a + jnp.sum(o, axis=1), init, out)
+    idx_b = _blocks(idx[:rows], block)
 
-    def body(k, acc):
-        pairs = pairs_of(x, idx_t[k], tag, safe_r)
-        return jax.tree.map(jnp.add, acc, term(pairs))
+    def body(i, acc):
+        out = term(*_column(x, fields, tag, idx_b[i], rows, safe_r))
+        return jax.tree.map(lambda a, o: a + jnp.sum(o, axis=1), acc, out)
 
-    return lax.fori_loop(0, idx.shape[1], body, init)
+    return lax.fori_loop(0, idx_b.shape[0], body, init)
 
 
 def pushes(tag: Array) -> Array:
@@ -140,15 +174,12 @@ def density_term(pairs: Pairs, re: float) -> Array:
     )
 
 
-def gradient_term(pairs: Pairs, p: Array, re: float) -> Array:
+def gradient_term(pairs: Pairs, p_sum: Array, re: float) -> Array:
     """(P_j + P_i) (x_j - x_i) / r^2 w_grad(r) over ``pushes`` neighbours;
-    summed and scaled by d / n0_grad, eq. (2). p: (N,) Pa."""
+    summed and scaled by d / n0_grad, eq. (2). p_sum: P_i + P_j of each pair,
+    Pa, shaped like pairs.r."""
     mask = pairs.valid & pushes(pairs.tag_j)
-    coef = jnp.where(
-        mask,
-        (p[pairs.j] + pairs.own(p)) * weight_gradient(pairs.r, re) / pairs.r**2,
-        0.0,
-    )
+    coef = jnp.where(mask, p_sum * weight_gradient(pairs.r, re) / pairs.r**2, 0.0)
     return coef[..., None] * pairs.dx
 
 
@@ -179,24 +210,60 @@ def collision_term(
     return coef[..., None] * pairs.dx
 
 
-def number_density(x: Array, idx: Array, tag: Array, re: float, safe_r: float) -> Array:
-    """n_i = sum_j w(r_ij) (eq. 9 without rho0 / n0). Returns (N,)."""
-    return pair_sum(x, idx, tag, safe_r, lambda pr: density_term(pr, re))
+FUSED = 1 << 30  # a block wider than any list: one fused pass (``field_sum``)
+
+
+def number_density(
+    x: Array,
+    idx: Array,
+    tag: Array,
+    re: float,
+    safe_r: float,
+    rows: int | None = None,
+    block: int = FUSED,
+) -> Array:
+    """n_i = sum_j w(r_ij) (eq. 9 without rho0 / n0) of the first ``rows``
+    rows of idx (all by default). Returns (rows,). block: ``field_sum``."""
+    rows = idx.shape[0] if rows is None else rows
+    return field_sum(
+        lambda pr, _i, _j: density_term(pr, re),
+        x,
+        (),
+        tag,
+        idx,
+        rows,
+        jnp.zeros(rows, x.dtype),
+        safe_r,
+        block,
+    )
 
 
 def pressure_gradient(
-    x: Array, idx: Array, tag: Array, p: Array, re: float, ref: Reference, safe_r: float
+    x: Array,
+    idx: Array,
+    tag: Array,
+    p: Array,
+    re: float,
+    ref: Reference,
+    safe_r: float,
+    rows: int | None = None,
+    block: int = 1,
 ) -> Array:
-    """<grad P>_i = d/n0_grad sum_j (P_j + P_i) (x_j - x_i)/r^2 w_grad(r) (eq. 2).
-    p: (N,) Pa.  Returns (N, d), Pa/m."""
+    """<grad P>_i = d/n0_grad sum_j (P_j + P_i) (x_j - x_i)/r^2 w_grad(r) (eq. 2)
+    of the first ``rows`` rows of idx (all by default). p: (N,) Pa.
+    Returns (rows, d), Pa/m. block: ``field_sum``."""
     dim = x.shape[1]
-    total = pair_sum(
+    rows = idx.shape[0] if rows is None else rows
+    total = field_sum(
+        lambda pr, p_i, p_j: gradient_term(pr, p_i + p_j, re),
         x,
-        idx,
+        p,
         tag,
+        idx,
+        rows,
+        jnp.zeros_like(x[:rows]),
         safe_r,
-        lambda pr: gradient_term(pr, p, re),
-        jnp.zeros_like(x[: idx.shape[0]]),
+        block,
     )
     return (dim / ref.n0_grad) * total
 
@@ -207,13 +274,18 @@ def laplacian(
     """<lap u>_i = 2d/(lambda0 n0) sum_j (u_j - u_i) w(r_ij) (eq. 3). u: (N, d);
     ``ref`` computed with the same re.  Returns (N, d), (units of u)/m^2."""
     dim = x.shape[1]
-
-    def term(pr):
-        return laplacian_term(pr, u[pr.j] - pr.own(u), re)
-
-    return (2.0 * dim / (ref.lambda0 * ref.n0)) * pair_sum(
-        x, idx, tag, safe_r, term, jnp.zeros_like(u[: idx.shape[0]])
+    rows = idx.shape[0]
+    total = field_sum(
+        lambda pr, u_i, u_j: laplacian_term(pr, u_j - u_i, re),
+        x,
+        u,
+        tag,
+        idx,
+        rows,
+        jnp.zeros_like(u[:rows]),
+        safe_r,
     )
+    return (2.0 * dim / (ref.lambda0 * ref.n0)) * total
 
 
 def collision_impulse(
@@ -227,7 +299,10 @@ def collision_impulse(
 ) -> Array:
     """Summed ``collision_term`` of every particle, (N, d) m/s (unmasked)."""
 
-    def term(pr):
-        return collision_term(pr, v[pr.j] - pr.own(v), distance, restitution)
+    def term(pr, v_i, v_j):
+        return collision_term(pr, v_j - v_i, distance, restitution)
 
-    return pair_sum(x, idx, tag, safe_r, term)
+    rows = idx.shape[0]
+    return field_sum(
+        term, x, v, tag, idx, rows, jnp.zeros_like(v[:rows]), safe_r, FUSED
+    )

@@ -81,18 +81,10 @@ def test_operators_exact_in_bulk(dim):
     np.testing.assert_allclose(np.asarray(lap)[bulk, 0], 2 * dim, rtol=1e-10)
     np.testing.assert_allclose(np.asarray(lap)[bulk, 1:], 0, atol=1e-9)
 
-    # the one-column-at-a-time sum gives the same numbers as the fused one
-    looped = kernels.pair_sum(
-        xj,
-        idx,
-        tag,
-        l0,
-        lambda pr: kernels.gradient_term(pr, p, re),
-        jnp.zeros_like(xj),
-    )
-    np.testing.assert_allclose(
-        np.asarray(looped) * dim / ref.n0_grad, grad, rtol=1e-12, atol=1e-9
-    )
+    # blocks of columns and one fused (N, K) pass give the column loop's numbers
+    for block in (3, kernels.FUSED):
+        other = kernels.pressure_gradient(xj, idx, tag, p, re, ref, l0, block=block)
+        np.testing.assert_allclose(other, grad, rtol=1e-12, atol=1e-9)
 
 
 def test_dummies_count_in_density_but_not_in_gradient():
@@ -132,3 +124,46 @@ def test_collision_stops_closing_pair_and_keeps_momentum():
     wall = jnp.asarray([0, 1], jnp.int8)
     hit = kernels.collision_impulse(x, idx, wall, v.at[1].set(0.0), 0.85, 0.2, 1.0)
     np.testing.assert_allclose(hit[0, 0], -1.2, rtol=1e-12)
+
+
+def test_blocks_change_no_derivative():
+    """Reverse-mode derivatives of a neighbour sum do not depend on how many
+    list columns a pass visits at once (``field_sum``'s block), on a jittered
+    lattice with a wall layer and list rows for fluid and walls only."""
+    import jax
+
+    l0, re = 1.0, 2.1
+    rng = np.random.default_rng(3)
+    x = lattice(2, 8, l0) + rng.uniform(-0.2, 0.2, (64, 2))
+    wall = np.stack([np.arange(-2, 10) * l0, np.full(12, -1.0)], 1)
+    x = np.concatenate([x, wall, wall - [0.0, l0]])
+    tag = jnp.asarray([Tag.FLUID] * 64 + [Tag.WALL] * 12 + [Tag.DUMMY] * 12, jnp.int8)
+    idx = brute_idx(x, 2.7 * l0)[:76]
+    ref = kernels.lattice_reference(2, l0, re)
+    u = jnp.asarray(rng.normal(size=(len(x), 2)))
+    p = jnp.asarray(rng.uniform(0, 5, len(x)))
+    w = jnp.asarray(rng.normal(size=(64, 2)))
+
+    def loss(xs, u, p, block):
+        n = kernels.number_density(xs, idx, tag, re, l0, 76, block)
+        g = kernels.pressure_gradient(xs, idx, tag, p, re, ref, l0, 64, block)
+
+        def term(pairs, u_i, u_j):
+            return kernels.laplacian_term(
+                pairs, u_j - u_i, re
+            ) + kernels.collision_term(pairs, u_j - u_i, 1.5 * l0, 0.2)
+
+        lap = kernels.field_sum(
+            term, xs, u, tag, idx, 64, jnp.zeros((64, 2)), l0, block
+        )
+        return jnp.sum(n**2) + jnp.sum(w * g * g) + jnp.sum(w * lap**2)
+
+    grads = [
+        jax.grad(loss, argnums=(0, 1, 2))(jnp.asarray(x), u, p, b)
+        for b in (1, 4, kernels.FUSED)
+    ]
+    for other in grads[1:]:
+        for a, b in zip(grads[0], other, strict=True):
+            scale = float(jnp.max(jnp.abs(a)))
+            assert scale > 0.1
+            np.testing.assert_allclose(b, a, rtol=0, atol=1e-12 * scale)

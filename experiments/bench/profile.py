@@ -106,15 +106,15 @@ def profile(name: str) -> dict:
     )
 
     def predictor(x, v):
-        def terms(pairs):
-            dv = v[pairs.j] - pairs.own(v)
+        def terms(pairs, v_i, v_j):
+            dv = v_j - v_i
             return {
                 "lap": kernels.laplacian_term(pairs, dv, p.re_laplacian),
                 "hit": kernels.collision_term(pairs, dv, p.collision_distance, 0.2),
             }
 
         init = {k: jnp.zeros_like(v[:moving]) for k in ("lap", "hit")}
-        return kernels.pair_sum(x, idx[:moving], t, p.l0, terms, init)
+        return kernels.field_sum(terms, x, v, t, idx, moving, init, p.l0)
 
     row["predictor_ms"] = round(best_ms(predictor, x, v), 2)
     return row

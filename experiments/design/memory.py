@@ -6,10 +6,10 @@ rollout; reverse mode (``jax.grad``) with a checkpoint per chunk of C steps
 (``remat = "chunk"``) and with a checkpoint per chunk and per step
 (``remat = "step"``); forward mode (``jax.jvp``, one direction); and, compiled
 only, reverse mode without checkpoints. Memory is XLA's compiled memory
-analysis (arguments + outputs + temporaries - aliased, bytes), time the wall
-time of one call after compilation.
+analysis (arguments + outputs + temporaries - aliased, bytes), time the best
+of ``--repeat`` calls after compilation.
 
-    python experiments/design/memory.py [--steps 2000] [--chunks 25 50 100]
+    python experiments/design/memory.py [--steps 2000] [--chunks 25 40 50] [--repeat 3]
 
 Writes results/memory.json and prints a table.
 """
@@ -39,21 +39,29 @@ def memory(compiled) -> dict:
     return out
 
 
-def measure(name, fn, args, run=True) -> dict:
+def measure(name, fn, args, run=True, repeat=1) -> dict:
+    """Compile ``fn`` and time the best of ``repeat`` calls (single calls on
+    this shared 2-core machine vary by up to 1.5x)."""
     t0 = time.perf_counter()
     compiled = jax.jit(fn).lower(*args).compile()
     row = {"name": name, "compile_s": time.perf_counter() - t0, **memory(compiled)}
     if run:
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(*args))
-        row["wall_s"] = time.perf_counter() - t0
+        walls = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            jax.block_until_ready(compiled(*args))
+            walls.append(time.perf_counter() - t0)
+        row["wall_s"] = min(walls)
+        row["walls_s"] = walls
+    print(f"  {name}: {row.get('wall_s', float('nan')):.2f} s", flush=True)
     return row
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=2000)
-    ap.add_argument("--chunks", type=int, nargs="+", default=[25, 50, 100])
+    ap.add_argument("--chunks", type=int, nargs="+", default=[25, 40, 50])
+    ap.add_argument("--repeat", type=int, default=3, help="timed calls, best kept")
     ap.add_argument(
         "--no-plain", action="store_true", help="skip the uncheckpointed compile"
     )
@@ -68,7 +76,8 @@ def main() -> None:
 
     rows = []
     base = D.Setup.of(case, args.steps, args.chunks[0], "none")
-    rows.append(measure("forward", f_of(base), (d0, state, nbr)))
+    rep = args.repeat
+    rows.append(measure("forward", f_of(base), (d0, state, nbr), repeat=rep))
     for c in args.chunks:
         for remat in ("chunk", "step"):
             setup = D.Setup.of(case, args.steps, c, remat)
@@ -77,6 +86,7 @@ def main() -> None:
                     f"reverse, remat={remat}, C={c}",
                     jax.grad(f_of(setup)),
                     (d0, state, nbr),
+                    repeat=rep,
                 )
             )
     f = f_of(base)
@@ -85,6 +95,7 @@ def main() -> None:
             "forward mode (jvp, 1 direction)",
             lambda d, s, nb: jax.jvp(lambda x: f(x, s, nb), (d,), (direction,)),
             (d0, state, nbr),
+            repeat=rep,
         )
     )
     if not args.no_plain:
