@@ -85,6 +85,8 @@ def profile(name: str) -> dict:
         key = "step_ms_with_list_check" if update else "step_ms"
         row[key] = round(best_ms(scan, st, nbr, reps=3, per=20), 2)
     idx = nbr.idx
+    block = fluid.pair_block(p.pair_block, idx.shape[1])  # as the step chooses
+    row["pair_block"] = "fused" if block >= kernels.FUSED else block
     v = st.particles.v + 0.01
     pr = jnp.abs(x[:, 0]) * 1e3
     row["density_ms"] = round(
@@ -97,7 +99,7 @@ def profile(name: str) -> dict:
     row["gradient_ms"] = round(
         best_ms(
             lambda x, pr: kernels.pressure_gradient(
-                x, idx[:moving], t, pr, p.re_gradient, p.ref_gradient, p.l0
+                x, idx, t, pr, p.re_gradient, p.ref_gradient, p.l0, moving, block
             ),
             x,
             pr,
@@ -114,7 +116,7 @@ def profile(name: str) -> dict:
             }
 
         init = {k: jnp.zeros_like(v[:moving]) for k in ("lap", "hit")}
-        return kernels.field_sum(terms, x, v, t, idx, moving, init, p.l0)
+        return kernels.field_sum(terms, x, v, t, idx, moving, init, p.l0, block)
 
     row["predictor_ms"] = round(best_ms(predictor, x, v), 2)
     return row
@@ -129,6 +131,7 @@ def main():
         ("moving", "moving rows"),
         ("with_pressure", "rows with a list"),
         ("list_width", "list width"),
+        ("pair_block", "columns per pass"),
         ("rebuild_ms_jax-md", "rebuild, jax-md, ms"),
         ("rebuild_ms_strips", "rebuild, strips, ms"),
         ("step_ms", "step, ms"),
