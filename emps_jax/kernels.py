@@ -137,11 +137,10 @@ def field_sum(term, x, fields, tag, idx, rows: int, init, safe_r: float, block=1
     neighbours (f_j, (rows, b, ...)); x: (N, d); idx: (R_list, K), R_list >= rows.
 
     block: list columns visited at once (``lax.fori_loop`` over blocks of b
-    columns; b >= K: one fused pass over the whole list). One column at a
-    time streams through memory once per column and is the fastest forward
-    pass at 10^5 particles on CPU; at a few thousand particles the per-
-    iteration cost dominates and one fused pass is faster, in reverse mode
-    above all (``experiments/bench/blocks.py``).
+    columns; b >= K, e.g. ``FUSED``: one fused pass over the whole list).
+    On CPU one fused pass is the fastest for 2D lists (about 30 wide) from
+    2 000 to 90 000 particles, forward and reverse; for 3D lists (about 100
+    wide) blocks of 8 are (``experiments/bench/blocks.py``).
     """
     k = idx.shape[1]
     if block >= k:
