@@ -3,10 +3,10 @@ number density (9), pressure gradient (2), Laplacian (3) and the collision guard
 
 Radii ``re`` are in metres. Neighbour sums run over a dense (N, K) index array
 ``idx`` in jax-md's convention: ``idx[i, k] == N`` marks an empty slot. They
-visit the columns of ``idx`` in blocks (``field_sum``): one column at a time
-stores no (N, K) intermediate and streams through memory once per column,
-the fastest forward pass on CPU at 10^5 particles; one fused (N, K) pass is
-faster for small scenes and in reverse mode.
+visit the columns of ``idx`` in blocks (``field_sum``): all at once (one
+fused pass, the fastest on CPU for 2D lists about 30 wide, forward and
+reverse), a few at a time (blocks of 8 for 3D lists about 100 wide), or one
+at a time (no (N, K) intermediate at all).
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ def lattice_reference(dim: int, l0: float, re: float) -> Reference:
 
 class Pairs(NamedTuple):
     """Geometry of each particle with its listed neighbours: all of them
-    (fields (N, K) and (N, K, d)) or one column of the list ((N,), (N, d)).
+    (fields (R, K) and (R, K, d)) or a block of b columns ((R, b), (R, b, d)).
 
     dx: x_j - x_i, m.  r: |x_j - x_i|, m, with a safe value (not 0) where
     ``valid`` is False.  valid: the slot holds a real pair.  j: neighbour
@@ -76,13 +76,6 @@ class Pairs(NamedTuple):
     valid: Array
     j: Array
     tag_j: Array
-
-    def own(self, a: Array) -> Array:
-        """A per-particle array (N, ...) taken at the pairs' rows (the first R
-        particles) and broadcast against the pair axes."""
-        rows = self.r.shape[0]
-        a = a[:rows]
-        return a.reshape(a.shape[:1] + (1,) * (self.r.ndim - 1) + a.shape[1:])
 
 
 def pairs_of(x: Array, idx: Array, tag: Array, safe_r: float) -> Pairs:

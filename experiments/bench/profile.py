@@ -89,25 +89,32 @@ def profile(name: str) -> dict:
     row["pair_block"] = "fused" if block >= kernels.FUSED else block
     v = st.particles.v + 0.01
     pr = jnp.abs(x[:, 0]) * 1e3
+    # the list and the tags are arguments, not constants that XLA would fold
     row["density_ms"] = round(
         best_ms(
-            lambda x: kernels.number_density(x, idx[:pressure], t, p.re_density, p.l0),
+            lambda x, idx, t: kernels.number_density(
+                x, idx[:pressure], t, p.re_density, p.l0
+            ),
             x,
+            idx,
+            t,
         ),
         2,
     )
     row["gradient_ms"] = round(
         best_ms(
-            lambda x, pr: kernels.pressure_gradient(
+            lambda x, pr, idx, t: kernels.pressure_gradient(
                 x, idx, t, pr, p.re_gradient, p.ref_gradient, p.l0, moving, block
             ),
             x,
             pr,
+            idx,
+            t,
         ),
         2,
     )
 
-    def predictor(x, v):
+    def predictor(x, v, idx, t):
         def terms(pairs, v_i, v_j):
             dv = v_j - v_i
             return {
@@ -118,7 +125,7 @@ def profile(name: str) -> dict:
         init = {k: jnp.zeros_like(v[:moving]) for k in ("lap", "hit")}
         return kernels.field_sum(terms, x, v, t, idx, moving, init, p.l0, block)
 
-    row["predictor_ms"] = round(best_ms(predictor, x, v), 2)
+    row["predictor_ms"] = round(best_ms(predictor, x, v, idx, t), 2)
     return row
 
 
