@@ -19,6 +19,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from floating_box import surface_level  # this folder's floating_box.py
 
 from emps_jax import config
 from emps_jax.rollout import Simulation
@@ -34,9 +35,7 @@ def levels(x, p, fluid, centre, clear, l0, tank):
         & (np.hypot(x[:, 0] - centre[0], x[:, 1] - centre[1]) > clear)
         & np.all((x[:, :2] > 3 * l0) & (x[:, :2] < np.asarray(tank[:2]) - 3 * l0), 1)
     )
-    cols = np.floor(x[far, :2] / l0).astype(int)
-    key = cols[:, 0] * 100_000 + cols[:, 1]
-    top = np.mean([x[far, 2][key == k].max() for k in np.unique(key)]) + 0.5 * l0
+    top = surface_level(x[far], l0)
     deep = far & (x[:, 2] < top - 4 * l0) & (x[:, 2] > 3 * l0)
     design = np.vstack([np.ones(deep.sum()), x[deep, 2]]).T
     c, slope = np.linalg.lstsq(design, p[deep], rcond=None)[0]

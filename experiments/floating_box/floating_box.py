@@ -28,6 +28,17 @@ from emps_jax.state import Tag
 HERE = Path(__file__).parent
 
 
+def surface_level(x, l0: float) -> float:
+    """Mean height of the highest particle of each l0-wide column of the
+    particles x (M, d), plus half a spacing: the free surface, m."""
+    vert = x.shape[1] - 1
+    cols = np.floor(x[:, :vert] / l0).astype(int)
+    keys = cols[:, 0] if vert == 1 else cols[:, 0] * 100_000 + cols[:, 1]
+    order = np.lexsort((x[:, vert], keys))
+    last = np.r_[keys[order][1:] != keys[order][:-1], True]
+    return float(x[:, vert][order][last].mean() + 0.5 * l0)
+
+
 def run(overrides=(), case="floating_box_2d"):
     cfg = config.load(case, list(overrides))
     sim = Simulation.from_config(cfg)
@@ -47,12 +58,7 @@ def run(overrides=(), case="floating_box_2d"):
             & (np.abs(xk[:, 0] - centre) > width)
             & (np.abs(xk[:, 0] - centre) < 2.5 * width)
         )
-        # the highest particle of each l0-wide column, plus half a spacing
-        cols = np.floor(xk[far, :vert] / l0).astype(int)
-        keys = cols[:, 0] if vert == 1 else cols[:, 0] * 100_000 + cols[:, 1]
-        order = np.lexsort((xk[far, vert], keys))
-        last = np.r_[keys[order][1:] != keys[order][:-1], True]
-        surface.append(xk[far, vert][order][last].mean() + 0.5 * l0)
+        surface.append(surface_level(xk[far], l0))
     surface = np.asarray(surface)
     late = t >= 0.75 * t[-1]
     draft = float(np.mean(surface[late] - (z[late] - 0.5 * height)))
