@@ -265,10 +265,12 @@ def validate(cfg: Config) -> None:
             f"flange layer(s) at l0 = {l0} m: deepen the girder or lower l0"
         )
     top = z_s + _face(b.girder_depth, l0) + _layers(b.slab_thickness, l0) * l0
-    if top >= s.tank[-1] + max(s.headroom, 0.0):
+    # the particle lattice ends at the tank's top (the headroom is empty
+    # space for splashes), so a deck reaching above it would lose layers
+    if top > s.tank[-1] + 1e-9:
         raise ConfigError(
-            f"the deck top at {top:.4g} m is above the tank ({s.tank[-1]} m) and its headroom: "
-            "raise scene.tank or scene.headroom"
+            f"the deck top at {top:.4g} m is above the tank ({s.tank[-1]} m), "
+            "where no particles are placed: raise scene.tank[-1] or lower bridge.clearance"
         )
     if b.deck_width - 2 * b.overhang < b.girders * b.web_layers * l0 and b.girders > 1:
         raise ConfigError(

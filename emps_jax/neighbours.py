@@ -35,6 +35,10 @@ from jax_md import partition, space
 
 NeighborList = partition.NeighborList
 _PEC = partition.PartitionErrorCode
+# cells per list reach. 3 rebuilds a lattice at rest 22-27 % faster (strips
+# of one particle row), but once the flow disorders the particles such
+# strips overflow their capacity and the reallocated list is wider: a 2D
+# 24 k real run took 11.8-12.7 ms a step against 7.7 ms with 2.
 CELLS_PER_REACH = 2
 BUILDERS = ("strips", "jax-md")
 AUTO_STRIPS_FROM = (
@@ -130,37 +134,47 @@ class Neighbours:
         lengths = jnp.where(inside, first[base + hi + 1] - starts, 0)
         return order, starts, lengths
 
-    def _strip_pairs(self, x, order, start, length, strip: int):
+    def _strip_pairs(self, x, order, x_sorted, start, length, strip: int):
         """The candidates of one strip for each row: j (R, strip) particle
         indices and near (R, strip), true for a real pair inside the list's
-        reach. start, length: (R,) the strip's range in the sorted order."""
+        reach. start, length: (R,) the strip's range in the sorted order;
+        x_sorted = x[order], read in runs rather than scattered."""
         n, rows = x.shape[0], start.shape[0]
         slots = jnp.arange(strip, dtype=jnp.int32)
-        j = order[jnp.minimum(start[:, None] + slots, n - 1)]
-        dx = x[j] - x[:rows, None, :]
+        k = jnp.minimum(start[:, None] + slots, n - 1)
+        j = order[k]
+        dx = x_sorted[k] - x[:rows, None, :]
         near = (slots < length[:, None]) & (j != jnp.arange(rows)[:, None])
         return j, near & (jnp.sum(dx * dx, axis=-1) < (self.cutoff + self.skin) ** 2)
 
-    def _build(self, x: Array, width: int, strip: int):
+    def _build(self, x: Array, width: int, strip: int, old: Array | None = None):
         """Rebuild from local positions x (N, d): (idx (N, width), error code,
-        most neighbours of a row, longest strip). Streams over the strips."""
+        most neighbours of a row, longest strip). Streams over the strips.
+        ``old`` (N, width): the list being replaced; the new one is written
+        into its buffer, so that the in-step ``lax.cond`` need not copy the
+        list when it does not rebuild."""
         n = x.shape[0]
         rows = n if self.rows is None else self.rows
         order, starts, lengths = self._candidates(x)
+        x_sorted = x[order]
         me = jnp.arange(rows, dtype=jnp.int32)
 
         def one_strip(s, carry):
             idx, count = carry
-            j, near = self._strip_pairs(x, order, starts[:, s], lengths[:, s], strip)
+            j, near = self._strip_pairs(
+                x, order, x_sorted, starts[:, s], lengths[:, s], strip
+            )
             slot = count[:, None] + jnp.cumsum(near, axis=1, dtype=jnp.int32) - 1
             slot = jnp.where(near, slot, width)  # out of range: dropped
             idx = idx.at[me[:, None], slot].set(j.astype(jnp.int32), mode="drop")
             return idx, count + jnp.sum(near, axis=1, dtype=jnp.int32)
 
-        idx0 = jnp.full((rows, width), n, jnp.int32)
+        if old is None:
+            idx0 = jnp.full((n, width), n, jnp.int32)
+        else:  # an elementwise op on the dead list: XLA reuses its buffer
+            idx0 = jnp.minimum(old, 0) + n
         count0 = jnp.zeros(rows, jnp.int32)
         idx, count = lax.fori_loop(0, starts.shape[1], one_strip, (idx0, count0))
-        idx = jnp.concatenate([idx, jnp.full((n - rows, width), n, jnp.int32)])
         most = jnp.max(count, initial=0)
         longest = jnp.max(lengths, initial=0)
         code = jnp.where(most > width, int(_PEC.NEIGHBOR_LIST_OVERFLOW), 0)
@@ -173,9 +187,12 @@ class Neighbours:
         n = x.shape[0]
         rows = n if self.rows is None else self.rows
         order, starts, lengths = self._candidates(x)
+        x_sorted = x[order]
 
         def one_strip(s, count):
-            _, near = self._strip_pairs(x, order, starts[:, s], lengths[:, s], strip)
+            _, near = self._strip_pairs(
+                x, order, x_sorted, starts[:, s], lengths[:, s], strip
+            )
             return count + jnp.sum(near, axis=1, dtype=jnp.int32)
 
         count = lax.fori_loop(0, starts.shape[1], one_strip, jnp.zeros(rows, jnp.int32))
@@ -185,7 +202,9 @@ class Neighbours:
         half2 = (0.5 * self.skin) ** 2
 
         def rebuild(x, nbr):
-            idx, code, _, _ = self._build(x, nbr.max_occupancy, nbr.cell_list_capacity)
+            idx, code, _, _ = self._build(
+                x, nbr.max_occupancy, nbr.cell_list_capacity, nbr.idx
+            )
             error = partition.PartitionError(nbr.error.code | code)
             return dataclasses.replace(nbr, idx=idx, reference_position=x, error=error)
 

@@ -72,6 +72,7 @@ def test_3d_bridge_has_a_pier_at_each_support(channel, n_piers, length):
     [
         ("bridge.overhang=0.2", "bridge.overhang"),
         ("bridge.clearance=-0.2", "below the bed"),
+        ("bridge.clearance=0.2", "above the tank"),  # top 0.32 m > 0.3 m
         ("bridge.x=0.3", "bridge.x"),
         ("bridge.girder_depth=0.004", "bridge.girder_depth"),
         ("bridge.girders=0", "bridge.girders"),

@@ -67,8 +67,16 @@ def test_strips_give_jax_md_pairs_on_their_rows(dim):
     assert pairs_of(a.idx, n, n // 2) == pairs_of(b.idx, n, n // 2)
     assert np.all(np.asarray(a.idx)[n // 2 :] == n)
     shifted = jnp.asarray(x + 0.004)  # a rebuild inside jit gives the same too
-    assert pairs_of(strips.rebuild(shifted, a).idx, n, n // 2) == pairs_of(
+    rebuilt = strips.rebuild(shifted, a)  # written over the old list's buffer
+    assert pairs_of(rebuilt.idx, n, n // 2) == pairs_of(
         ref.rebuild(shifted, b).idx, n, n // 2
+    )
+    assert np.all(np.asarray(rebuilt.idx)[n // 2 :] == n)
+    # no entry of the old list survives: every row gets a new neighbourhood
+    swapped = jnp.asarray(x[::-1].copy())
+    again = strips.rebuild(swapped, a)
+    assert pairs_of(again.idx, n, n // 2) == pairs_of(
+        ref.rebuild(swapped, b).idx, n, n // 2
     )
 
 
