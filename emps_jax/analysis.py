@@ -121,6 +121,20 @@ def drag_coefficient_jra(width: float, depth: float) -> float:
     return 2.1 - 0.1 * ratio if ratio < 8 else 1.3
 
 
+def hydrostatic_push(
+    h_up: float, h_down: float, z0: float, z1: float, rho: float, g: float
+) -> float:
+    """Net horizontal push, N per m, of still water standing at h_up on one
+    side of a face spanning z0..z1 (m, z0 < z1) and at h_down on the other:
+    rho g int_z0^z1 [(h_up - z)+ - (h_down - z)+] dz."""
+
+    def head_area(h):  # int_z0^top (h - z) dz, top = the wetted part's top
+        top = np.clip(h, z0, z1)
+        return h * (top - z0) - 0.5 * (top * top - z0 * z0)
+
+    return float(rho * g * (head_area(h_up) - head_area(h_down)))
+
+
 def probe_pressure(
     x: np.ndarray, tag: np.ndarray, p: np.ndarray, point, radius: float
 ) -> float:

@@ -67,17 +67,6 @@ def gauges(sim, frames, positions, l0) -> np.ndarray:
     )
 
 
-def hydrostatic_push(h_up: float, h_down: float, z0: float, z1: float, rho, g):
-    """rho g int_z0^z1 [(h_up - z)+ - (h_down - z)+] dz, N/m: the net
-    horizontal push of two still-water levels on a face from z0 to z1."""
-
-    def head_area(h):
-        top = np.clip(h, z0, z1)
-        return (h - z0) * (top - z0) - 0.5 * (top * top - z0 * z0) + z0 * (top - z0)
-
-    return rho * g * (head_area(h_up) - head_area(h_down))
-
-
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--set", action="append", default=[])
@@ -131,7 +120,7 @@ def main(argv=None):
     wetted_free = float(np.clip(h_free - z_s, 0.0, depth))
     f_free = 0.5 * rho * cd * u_free * u_free * wetted_free
     h_down = np.median(hu_down[window, 0])
-    f_head = float(hydrostatic_push(h, h_down, z_s, z_s + depth, rho, g))
+    f_head = float(analysis.hydrostatic_push(h, h_down, z_s, z_s + depth, rho, g))
     mass = float(sim.state.bodies.mass[0])
     fx = frames["body_force"][:, 0, 0]
     fz_fluid = frames["body_force"][:, 0, 1] + mass * g

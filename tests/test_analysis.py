@@ -1,0 +1,34 @@
+import numpy as np
+import pytest
+
+from emps_jax import analysis
+
+
+def test_jra_drag_coefficient_follows_the_rule():
+    assert analysis.drag_coefficient_jra(0.18, 0.042) == pytest.approx(
+        2.1 - 0.1 * 0.18 / 0.042
+    )
+    assert analysis.drag_coefficient_jra(8.0, 1.0) == 1.3  # B/D >= 8
+    assert analysis.drag_coefficient_jra(1.0, 1.0) == pytest.approx(2.0)
+    with pytest.raises(ValueError, match="outside the rule"):
+        analysis.drag_coefficient_jra(0.5, 1.0)
+
+
+@pytest.mark.parametrize(
+    ("h_up", "h_down", "expected"),
+    [
+        (3.0, 2.0, 1.0),  # face 0..1 submerged on both sides: rho g dh D
+        (0.5, 0.0, 0.125),  # half wetted on one side: rho g h^2 / 2
+        (1.0, 0.5, 0.5 - 0.125),  # dry above 0.5 on the downstream side
+        (0.4, 0.4, 0.0),  # equal levels push nothing
+        (2.0, 3.0, -1.0),  # higher downstream: pushes back
+    ],
+)
+def test_hydrostatic_push_of_two_levels_on_a_face(h_up, h_down, expected):
+    got = analysis.hydrostatic_push(h_up, h_down, 0.0, 1.0, 1.0, 1.0)
+    print(f"push {got:.6g} against {expected:.6g}")
+    assert got == pytest.approx(expected, abs=1e-12)
+    # a face raised off the bed: the same levels measured from its bottom
+    lifted = analysis.hydrostatic_push(h_up + 2, h_down + 2, 2.0, 3.0, 1000.0, 9.81)
+    assert lifted == pytest.approx(1000.0 * 9.81 * expected, rel=1e-12, abs=1e-9)
+    assert np.isfinite(got)
