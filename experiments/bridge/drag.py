@@ -7,17 +7,19 @@ reaches the deck, so that the impact is over) the mean horizontal force
 is compared with 1/2 rho C_d u^2 D_w, C_d = 2.1 - 0.1 B/D (1 <= B/D < 8, JRA),
 u (window mean) and the flow depth h (window median) measured at a gauge
 0.25 m upstream of the deck, D_w = min(D, h - soffit) the wetted depth of
-the deck face. The mean vertical fluid force is set beside the buoyancy of the deck's particles below h (the single-
-phase solver floods the chambers between the girders, so no trapped air) and
-the lift coefficient it implies, C_L = (F_z - rho g V_w) / (1/2 rho u^2 B).
+the deck face. The mean vertical fluid force is set beside the buoyancy of
+the deck's particles below h (the single-phase solver floods the chambers
+between the girders, so no trapped air) and the lift coefficient it implies,
+C_L = (F_z - rho g V_w) / (1/2 rho u^2 B).
 
 Two further readings of the same force, because the gauge upstream sees a
 flow the deck has already slowed and dammed:
 
 * the reference flow of drag coefficients is the undisturbed one, so a
   second run with the deck lifted clear of the water (``bridge.clearance``
-  = ``--lifted``, default UNDISTURBED_CLEARANCE) measures u and h at the deck's centre over the
-  same window, and the ratio is also given with that u;
+  = ``--lifted``, default UNDISTURBED_CLEARANCE) measures u and h at the
+  deck's centre over the same window, and the ratio is also given with that
+  u;
 * a fully submerged deck spanning a 2D channel holds back the water: the
   hydrostatic share of F_x, rho g times the integral over the deck's depth of
   the head difference between the gauge upstream and one as far downstream
@@ -112,7 +114,7 @@ def main(argv=None):
     f_est = 0.5 * rho * cd * u * u * wetted
     h_free, u_free = np.median(hu_free[window, 0]), hu_free[window, 1].mean()
     lifted_soffit = bridge.soffit(lifted.bridge, l0)
-    if np.median(hu_free[window, 0]) > lifted_soffit - l0:
+    if h_free > lifted_soffit - l0:
         raise SystemExit(
             f"the lifted deck (soffit {lifted_soffit:.3g} m) is not clear of the "
             f"undisturbed flow ({h_free:.3g} m deep): raise --lifted"
