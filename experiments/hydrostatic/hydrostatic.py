@@ -5,7 +5,9 @@ Pressures (8) are averaged over the second half of the run and over the
 particles away from the side walls: the bottom fluid row (centres l0/2 above the
 floor) against rho g (H - l0/2), the first wall layer (l0/2 below) against
 rho g (H + l0/2), and their mean, the pressure at the floor face, against rho g H.
-Speeds are the largest fluid particle speed per frame.
+Speeds are the largest fluid particle speed per frame. The particles per
+l0^2 in the settled bulk (the lattice it starts from holds 1) say how much
+denser than the lattice the water has packed.
 
     python experiments/hydrostatic/hydrostatic.py [--set numerics.l0=0.0025 ...]
 """
@@ -52,6 +54,19 @@ def run(overrides=()):
         rows[:, 2],
     )
     expected = rho0 * g * height
+    # particles per l0^2 in the bulk: the central half of the width, 3 l0 above
+    # the floor to 3 l0 under the fill height (the square lattice holds 1)
+    lo, hi = 3 * l0, height - 3 * l0
+    band = [
+        np.sum(
+            fl
+            & (np.abs(xk[:, 0] - 0.5 * width) < 0.25 * width)
+            & (xk[:, 1] > lo)
+            & (xk[:, 1] < hi)
+        )
+        for xk in x[settled]
+    ]
+    per_l0_area = float(np.mean(band) * l0 * l0 / (0.5 * width * (hi - lo)))
     scale = np.sqrt(g * height)
     return {
         "l0": l0,
@@ -65,6 +80,7 @@ def run(overrides=()):
             rows[0, 0] / (rho0 * g * (height - 0.5 * l0)) - 1
         ),
         "p_wall_layer_error": float(p_wall / (rho0 * g * (height + 0.5 * l0)) - 1),
+        "bulk_particles_per_l0_area": per_l0_area,
         "max_speed_all": float(speed.max()),
         "max_speed_settled": float(speed[settled].max()),
         "max_speed_over_sqrt_gH": float(speed.max() / scale),
