@@ -29,7 +29,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from floating_box import surface_level  # this folder's floating_box.py
+from floating_box import surface_level, zero_pressure_level  # this folder's
 
 from emps_jax import config
 from emps_jax.rollout import Simulation
@@ -38,37 +38,31 @@ from emps_jax.state import Tag
 HERE = Path(__file__).parent
 
 
-def far_columns(x, blocks, l0, tank, margin):
-    """(M,) bool: particle x (M, 3) stands in a column whose centre is more
-    than ``margin`` from every block's footprint and from the side walls;
-    and the number of such l0 columns in the tank."""
+def far_from(xy, lo, hi, tank, margin):
+    """(...) bool: the points xy (..., 2) lie more than ``margin`` from the
+    side walls and from every footprint [lo_k, hi_k] (lo, hi: (B, 2))."""
+    ok = np.all((xy > margin) & (xy < np.asarray(tank[:2]) - margin), -1)
+    for a, b in zip(lo, hi, strict=True):
+        gap = np.maximum(np.maximum(a - xy, xy - b), 0)  # (..., 2)
+        ok &= np.hypot(gap[..., 0], gap[..., 1]) > margin
+    return ok
 
-    def far(xy):
-        ok = np.all((xy > margin) & (xy < np.asarray(tank[:2]) - margin), -1)
-        for b in blocks:
-            dx = np.maximum(np.maximum(b.min[0] - xy[..., 0], xy[..., 0] - b.max[0]), 0)
-            dy = np.maximum(np.maximum(b.min[1] - xy[..., 1], xy[..., 1] - b.max[1]), 0)
-            ok &= np.hypot(dx, dy) > margin
-        return ok
 
-    centre = (np.floor(x[:, :2] / l0) + 0.5) * l0
+def frame_levels(x, p, fluid, lo, hi, cfg):
+    """Levels (m), pressure slope (/ rho0 g) and rho_count / rho0 of one frame;
+    the cubes' footprints are [lo_k, hi_k] (B, 2)."""
+    l0, tank, g, rho0 = cfg.numerics.l0, cfg.scene.tank, cfg.physics.g, cfg.physics.rho0
+    margin = 2 * l0
     grid = np.stack(
         np.meshgrid(*[(np.arange(round(t / l0)) + 0.5) * l0 for t in tank[:2]]), -1
     )
-    return far(centre), int(far(grid).sum())
-
-
-def frame_levels(x, p, fluid, bodies_xy, cfg):
-    """Levels (m), pressure slope (/ rho0 g) and rho_count / rho0 of one frame."""
-    l0, tank, g, rho0 = cfg.numerics.l0, cfg.scene.tank, cfg.physics.g, cfg.physics.rho0
-    far, n_columns = far_columns(x, bodies_xy, l0, tank, 2 * l0)
-    far &= fluid
+    n_columns = int(far_from(grid, lo, hi, tank, margin).sum())
+    far = fluid & far_from((np.floor(x[:, :2] / l0) + 0.5) * l0, lo, hi, tank, margin)
     top = surface_level(x[far], l0)
     deep = far & (x[:, 2] < top - 3 * l0) & (x[:, 2] > 3 * l0)
-    design = np.vstack([np.ones(deep.sum()), x[deep, 2]]).T
-    c0, slope = np.linalg.lstsq(design, p[deep], rcond=None)[0]
+    zero, slope = zero_pressure_level(x[deep, 2], p[deep])
     count = deep.sum() * l0**3 / (n_columns * l0 * l0 * (top - 6 * l0))
-    return top, -c0 / slope, -slope / (rho0 * g), count
+    return top, zero, -slope / (rho0 * g), count
 
 
 def main():
@@ -93,7 +87,12 @@ def main():
     rows = np.array(
         [
             frame_levels(
-                frames["x"][k], frames["p"][k], fluid, footprints(xy, extent), cfg
+                frames["x"][k],
+                frames["p"][k],
+                fluid,
+                xy - 0.5 * extent[:, :2],
+                xy + 0.5 * extent[:, :2],
+                cfg,
             )
             for k, xy in enumerate(frames["body_x"][:, :, :2])
         ]
@@ -139,14 +138,6 @@ def main():
     stem = f"archimedes_3d_{round(heights[0] / l0)}l0"
     (HERE / f"results_{stem}.json").write_text(json.dumps(out, indent=1) + "\n")
     plot(t, rows[:, :1] - bottoms, ratio, heights, count, HERE / f"{stem}.png")
-
-
-def footprints(xy, extent):
-    """Objects with .min, .max (2,) of each cube's footprint centred at xy (B, 2)."""
-    return [
-        type("Footprint", (), {"min": c - 0.5 * e[:2], "max": c + 0.5 * e[:2]})
-        for c, e in zip(xy, extent, strict=True)
-    ]
 
 
 def plot(t, drafts, ratio, heights, count, path):

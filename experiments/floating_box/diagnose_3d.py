@@ -19,7 +19,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from floating_box import surface_level  # this folder's floating_box.py
+from floating_box import surface_level, zero_pressure_level  # this folder's
 
 from emps_jax import config
 from emps_jax.rollout import Simulation
@@ -37,9 +37,8 @@ def levels(x, p, fluid, centre, clear, l0, tank):
     )
     top = surface_level(x[far], l0)
     deep = far & (x[:, 2] < top - 4 * l0) & (x[:, 2] > 3 * l0)
-    design = np.vstack([np.ones(deep.sum()), x[deep, 2]]).T
-    c, slope = np.linalg.lstsq(design, p[deep], rcond=None)[0]
-    return top, -c / slope, slope
+    zero, slope = zero_pressure_level(x[deep, 2], p[deep])
+    return top, zero, slope
 
 
 def main():

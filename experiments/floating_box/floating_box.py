@@ -39,6 +39,14 @@ def surface_level(x, l0: float) -> float:
     return float(x[:, vert][order][last].mean() + 0.5 * l0)
 
 
+def zero_pressure_level(z, p) -> tuple[float, float]:
+    """Where a straight-line fit of the pressures p (M,) at heights z (M,)
+    reaches zero, m, and the fit's slope dp/dz, Pa/m."""
+    design = np.vstack([np.ones(len(z)), z]).T
+    c, slope = np.linalg.lstsq(design, p, rcond=None)[0]
+    return float(-c / slope), float(slope)
+
+
 def run(overrides=(), case="floating_box_2d"):
     cfg = config.load(case, list(overrides))
     sim = Simulation.from_config(cfg)
