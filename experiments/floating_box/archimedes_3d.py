@@ -1,21 +1,25 @@
-"""Archimedes in 3D without the free-surface level: two cubes of 0.4 and 0.6
+"""Archimedes in 3D without the free-surface level: two boxes of 0.4 and 0.6
 rho0 float side by side in one tank (``pair_3d.toml``). The difference of
 their equilibrium bottoms, (rho_B - rho_A) / rho0 h by Archimedes, does not
-depend on where the still-water surface is taken to be; each cube's draft
+depend on where the still-water surface is taken to be; each box's draft
 does, so it is given from three levels:
 
 * ``top``: the highest fluid particle of each l0 column plus l0/2 (what
   ``floating_box.py`` uses);
 * ``zero_pressure``: where a straight-line fit of the fluid pressure under
   the surface (more than 3 l0 below ``top``) reaches zero;
-* ``volume``: the fluid's particle volume N l0^3 plus the cubes' submerged
+* ``volume``: the fluid's particle volume N l0^3 plus the boxes' submerged
   volume, spread over the tank's floor.
 
-Columns count as far from the cubes when their centre is more than 2 l0 from
-either cube's footprint and 2 l0 from the walls. The particles per l0^3 in
-the far columns' bulk (3 l0 above the floor to 3 l0 under ``top``) give the
-fluid's density by count, rho_count; Archimedes with it is printed too.
-Averages over the last quarter of the run.
+Columns count as far from the boxes when their centre is more than 2 l0 from
+either box's footprint and 2 l0 from the walls. The particles per l0^3 in
+the far columns' bulk (3 l0 above the floor to 3 l0 under ``top``) are
+recorded too (``rho_count_over_rho0``); the settled fluid is layered near
+walls and bodies, so this count depends on where its window starts, and it
+is not the density the boxes float in (their buoyancy per metre of depth is).
+Averages over the last quarter of the run. The bottoms are taken as the
+centre of mass minus h/2, which holds while the boxes float upright: their
+largest rotation is recorded (``tilt_max_deg``) to show that they do.
 
     python experiments/floating_box/archimedes_3d.py [--set numerics.l0=0.006 ...]
 
@@ -29,7 +33,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from floating_box import surface_level, zero_pressure_level  # this folder's
+from floating_box import far_from, surface_level, zero_pressure_level  # this folder's
 
 from emps_jax import config
 from emps_jax.rollout import Simulation
@@ -38,19 +42,9 @@ from emps_jax.state import Tag
 HERE = Path(__file__).parent
 
 
-def far_from(xy, lo, hi, tank, margin):
-    """(...) bool: the points xy (..., 2) lie more than ``margin`` from the
-    side walls and from every footprint [lo_k, hi_k] (lo, hi: (B, 2))."""
-    ok = np.all((xy > margin) & (xy < np.asarray(tank[:2]) - margin), -1)
-    for a, b in zip(lo, hi, strict=True):
-        gap = np.maximum(np.maximum(a - xy, xy - b), 0)  # (..., 2)
-        ok &= np.hypot(gap[..., 0], gap[..., 1]) > margin
-    return ok
-
-
 def frame_levels(x, p, fluid, lo, hi, cfg):
     """Levels (m), pressure slope (/ rho0 g) and rho_count / rho0 of one frame;
-    the cubes' footprints are [lo_k, hi_k] (B, 2)."""
+    the boxes' footprints are [lo_k, hi_k] (B, 2)."""
     l0, tank, g, rho0 = cfg.numerics.l0, cfg.scene.tank, cfg.physics.g, cfg.physics.rho0
     margin = 2 * l0
     grid = np.stack(
@@ -83,7 +77,10 @@ def main():
     heights = extent[:, 2]
     t = frames["t"]
     late = t >= 0.75 * t[-1]
-    bottoms = frames["body_x"][:, :, 2] - 0.5 * heights  # (F, B)
+    bottoms = frames["body_x"][:, :, 2] - 0.5 * heights  # (F, B), if upright
+    tilt = np.degrees(  # (F, B) rotation angles: the bottoms need them small
+        2 * np.arcsin(np.clip(np.linalg.norm(frames["body_q"][..., 1:], axis=-1), 0, 1))
+    )
     rows = np.array(
         [
             frame_levels(
@@ -119,13 +116,13 @@ def main():
             "volume": float(volume),
         },
         "draft_archimedes_m": (ratio * heights).tolist(),
-        "draft_archimedes_rho_count_m": (ratio * heights / count).tolist(),
+        "tilt_max_deg": tilt.max(0).tolist(),
         "wall_s": stats["wall_s"],
     }
     out["bottom_difference_error"] = (
         out["bottom_difference_m"] / out["bottom_difference_archimedes_m"] - 1
     )
-    # buoyancy per metre of depth, / rho0 g A, from the two cubes' difference,
+    # buoyancy per metre of depth, / rho0 g A, from the two boxes' difference,
     # and the level under which that buoyancy acts
     stiffness = out["bottom_difference_archimedes_m"] / out["bottom_difference_m"]
     out["buoyancy_stiffness_over_rho0_g"] = stiffness
@@ -137,12 +134,13 @@ def main():
     print(json.dumps(out, indent=1))
     stem = f"archimedes_3d_{round(heights[0] / l0)}l0"
     (HERE / f"results_{stem}.json").write_text(json.dumps(out, indent=1) + "\n")
-    plot(t, rows[:, :1] - bottoms, ratio, heights, count, HERE / f"{stem}.png")
+    plot(t, rows[:, :2], bottoms, ratio, heights, HERE / f"{stem}.png")
 
 
-def plot(t, drafts, ratio, heights, count, path):
-    """Each cube's draft below the top-particle level against time, with
-    Archimedes' value for rho0 (dashed) and for rho_count (dotted)."""
+def plot(t, levels, bottoms, ratio, heights, path):
+    """Each box's draft against time below the top-particle level (solid) and
+    below the zero-pressure level (thin), with Archimedes' value (dashed).
+    levels: (F, 2) top and zero-pressure levels; bottoms: (F, B), m."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -150,14 +148,22 @@ def plot(t, drafts, ratio, heights, count, path):
 
     fig, ax = plt.subplots(figsize=(5.5, 3.5), dpi=110)
     for k, col in enumerate(("C0", "C1")):
-        e = ratio[k] * heights[k]
-        ax.plot(t, 1e3 * drafts[:, k], col, label=f"{ratio[k]:.1f} rho0 cube, E-MPS")
-        ax.axhline(1e3 * e, color=col, ls="--", lw=1)
-        ax.axhline(1e3 * e / count, color=col, ls=":", lw=1)
+        label = f"{ratio[k]:.1f} rho0 box"
+        ax.plot(
+            t, 1e3 * (levels[:, 0] - bottoms[:, k]), col, label=f"{label}, top level"
+        )
+        ax.plot(
+            t,
+            1e3 * (levels[:, 1] - bottoms[:, k]),
+            col,
+            lw=0.7,
+            label=f"{label}, zero-pressure level",
+        )
+        ax.axhline(1e3 * ratio[k] * heights[k], color=col, ls="--", lw=1)
     ax.set_xlabel("t after release (s)")
-    ax.set_ylabel("draft below the top-particle level (mm)")
-    ax.set_title("dashed: Archimedes with rho0; dotted: with rho_count", fontsize=8)
-    ax.legend(fontsize=8)
+    ax.set_ylabel("draft (mm)")
+    ax.set_title("dashed: Archimedes, (rho_body / rho0) h", fontsize=8)
+    ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
 

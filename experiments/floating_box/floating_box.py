@@ -1,13 +1,20 @@
-"""Floating box (floating_box_2d): equilibrium draft against Archimedes and the
-heave period against the one expected from waterplane stiffness and mass.
+"""Floating box (floating_box_2d, floating_box_3d): equilibrium draft against
+Archimedes and the heave period against the one expected from waterplane
+stiffness and mass.
 
 Draft = mean free-surface height away from the box (the highest fluid particle
-of each l0-wide column between one and 2.5 box widths from it, plus l0/2)
-minus the box's bottom face (centre of mass - h/2), averaged over the last
-quarter of the run. Archimedes: draft =
-(rho_body / rho0) h. Heave period: twice the mean spacing of the zero crossings
-of z_com minus its final mean; expected 2 pi sqrt(m / k) with m = rho_body B h
-and k = rho0 g B per unit length (added mass neglected).
+of each l0-wide column between one and 2.5 box widths from it along x, plus
+l0/2) minus the box's bottom face (centre of mass - h/2), averaged over the
+last quarter of the run. Archimedes: draft = (rho_body / rho0) h. In 3D two
+more levels are taken from the columns more than 2 l0 from every wall and
+from the box (``far_field_levels``). The bottom face is the centre of mass
+minus h/2 while the box floats upright; its largest rotation is recorded
+(``tilt_max_deg``). For a box of 0.5 rho0 the centre of mass lies at the
+still-water level in any orientation (a plane through the centre halves a
+box), so its "draft" tests Archimedes even when it rolls.
+Heave period: twice the mean spacing of the zero crossings of z_com minus its
+final mean; expected 2 pi sqrt(m / k) with m = rho_body B h and k = rho0 g B
+per unit length (added mass neglected; upright box).
 
     python experiments/floating_box/floating_box.py [--set numerics.l0=0.002 ...]
 """
@@ -47,6 +54,43 @@ def zero_pressure_level(z, p) -> tuple[float, float]:
     return float(-c / slope), float(slope)
 
 
+def far_from(xy, lo, hi, tank, margin):
+    """(...) bool: the points xy (..., 2) lie more than ``margin`` from the
+    side walls and from every footprint [lo_k, hi_k] (lo, hi: (B, 2))."""
+    ok = np.all((xy > margin) & (xy < np.asarray(tank[:2]) - margin), -1)
+    for a, b in zip(lo, hi, strict=True):
+        gap = np.maximum(np.maximum(a - xy, xy - b), 0)  # (..., 2)
+        ok &= np.hypot(gap[..., 0], gap[..., 1]) > margin
+    return ok
+
+
+def far_field_levels(frames, fluid, blk, late, cfg) -> dict:
+    """3D: still-water levels from the columns more than 2 l0 from the walls
+    and from the box's footprint, over the ``late`` frames: ``far_top`` (the
+    column tops, as ``surface_level``) and ``far_zero_pressure`` (where a
+    line fit of the pressure more than 3 l0 under far_top reaches zero).
+    Returns {name: (level (F',), box bottom (F',))}, m."""
+    l0, tank = cfg.numerics.l0, cfg.scene.tank
+    half = 0.5 * (np.asarray(blk.max) - np.asarray(blk.min))
+    tops, zeros, bottoms = [], [], []
+    for k in np.nonzero(late)[0]:
+        x, p, com = frames["x"][k], frames["p"][k], frames["body_x"][k, 0]
+        columns = (np.floor(x[:, :2] / l0) + 0.5) * l0
+        far = fluid & far_from(
+            columns, [com[:2] - half[:2]], [com[:2] + half[:2]], tank, 2 * l0
+        )
+        top = surface_level(x[far], l0)
+        deep = far & (x[:, 2] < top - 3 * l0) & (x[:, 2] > 3 * l0)
+        tops.append(top)
+        zeros.append(zero_pressure_level(x[deep, 2], p[deep])[0])
+        bottoms.append(com[2] - half[2])
+    bottoms = np.asarray(bottoms)
+    return {
+        "far_top": (np.asarray(tops), bottoms),
+        "far_zero_pressure": (np.asarray(zeros), bottoms),
+    }
+
+
 def run(overrides=(), case="floating_box_2d"):
     cfg = config.load(case, list(overrides))
     sim = Simulation.from_config(cfg)
@@ -71,6 +115,13 @@ def run(overrides=(), case="floating_box_2d"):
     late = t >= 0.75 * t[-1]
     draft = float(np.mean(surface[late] - (z[late] - 0.5 * height)))
     expected = rho_ratio * height
+    levels = {}
+    if vert == 2:  # 3D: the level also away from every wall and the box
+        levels = far_field_levels(frames, fl, blk, late, cfg)
+    tilt = np.degrees(  # rotation angle of the box, from its quaternion
+        2
+        * np.arcsin(np.clip(np.linalg.norm(frames["body_q"][:, 0, 1:], axis=-1), 0, 1))
+    )
     dz = z - z[late].mean()
     crossings = t[1:][np.sign(dz[1:]) != np.sign(dz[:-1])]
     period = (
@@ -84,6 +135,11 @@ def run(overrides=(), case="floating_box_2d"):
         "draft": draft,
         "draft_archimedes": expected,
         "draft_error": draft / expected - 1,
+        **{
+            f"draft_error_{name}": float(np.mean(level - bottom)) / expected - 1
+            for name, (level, bottom) in levels.items()
+        },
+        "tilt_max_deg": float(tilt.max()),
         "heave_period": period,
         "heave_period_expected_no_added_mass": period_expected,
         "wall_s": stats["wall_s"],
@@ -98,11 +154,12 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--set", action="append", default=[])
     ap.add_argument("--case", default="floating_box_2d")
+    ap.add_argument("--name", default="", help="suffix of the output files")
     args = ap.parse_args()
     r = run(args.set, args.case)
     public = {k: v for k, v in r.items() if not k.startswith("_")}
     print(json.dumps(public, indent=1))
-    stem = "" if args.case == "floating_box_2d" else f"_{args.case}"
+    stem = ("" if args.case == "floating_box_2d" else f"_{args.case}") + args.name
     (HERE / f"results{stem}.json").write_text(json.dumps(public, indent=1))
     import matplotlib
 

@@ -47,8 +47,9 @@ def test_hydrostatic_floor_pressure():
 
 @pytest.mark.slow
 def test_floating_box_2d_draft_against_archimedes():
-    # the stated resolution: box 20 l0 high, 2 s (about 5 min on 2 cores); at
-    # 12 l0 the draft is 6 % short, at 6 l0 in 3D 8 % short
+    # the stated resolution: box 20 l0 high, 2 s (about 2 min on 2 cores).
+    # The draft moves by a few points between runs (heave left in the 2 s
+    # window): -4.8 % here, -1.4 % in float32, -1.3 % at 10 l0
     sys.path.insert(
         0, str(Path(__file__).resolve().parents[2] / "experiments" / "floating_box")
     )
@@ -57,6 +58,7 @@ def test_floating_box_2d_draft_against_archimedes():
     r = floating_box.run()
     print({k: v for k, v in r.items() if not k.startswith("_")})
     assert abs(r["draft_error"]) <= 0.05
+    assert r["tilt_max_deg"] < 10  # upright: the draft is a draft
     assert (
         r["heave_period"] > r["heave_period_expected_no_added_mass"]
     )  # added mass lengthens it
