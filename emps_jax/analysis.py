@@ -152,3 +152,10 @@ def running_mean(y: np.ndarray, width: int) -> np.ndarray:
         return np.asarray(y, float)
     kernel = np.ones(width)
     return np.convolve(y, kernel, "same") / np.convolve(np.ones(len(y)), kernel, "same")
+
+
+def rotation_angle_deg(q: np.ndarray) -> np.ndarray:
+    """Size of the rotation of unit quaternions q (..., 4) (w, x, y, z), about
+    whatever axis, in degrees (0 to 180): 2 arcsin |(x, y, z)|."""
+    vector = np.linalg.norm(np.asarray(q)[..., 1:], axis=-1)
+    return np.degrees(2 * np.arcsin(np.clip(vector, 0.0, 1.0)))

@@ -32,3 +32,13 @@ def test_hydrostatic_push_of_two_levels_on_a_face(h_up, h_down, expected):
     lifted = analysis.hydrostatic_push(h_up + 2, h_down + 2, 2.0, 3.0, 1000.0, 9.81)
     assert lifted == pytest.approx(1000.0 * 9.81 * expected, rel=1e-12, abs=1e-9)
     assert np.isfinite(got)
+
+
+def test_rotation_angle_of_quaternions():
+    half = np.radians([0.0, 10.0, 45.0, 90.0]) / 2
+    axis = np.array([1.0, 2.0, 2.0]) / 3  # any unit axis
+    q = np.concatenate([np.cos(half)[:, None], np.sin(half)[:, None] * axis], 1)
+    got = analysis.rotation_angle_deg(q)
+    print("angles", got)
+    np.testing.assert_allclose(got, [0.0, 10.0, 45.0, 90.0], atol=1e-9)
+    assert analysis.rotation_angle_deg(-q[1]) == pytest.approx(10.0)  # q ~ -q

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from emps_jax import config
+from emps_jax import analysis, config
 from emps_jax.rollout import Simulation
 from emps_jax.state import Tag
 
@@ -34,7 +34,7 @@ def main():
     if sim.params.dim == 2:
         angle = 2 * np.degrees(np.arctan2(bq[:, 3], bq[:, 0]))  # about z
     else:  # the size of the rotation from the start, about any axis
-        angle = 2 * np.degrees(np.arccos(np.clip(np.abs(bq[:, 0]), 0.0, 1.0)))
+        angle = analysis.rotation_angle_deg(bq)
     suffix = "" if args.case == "dam_break_body_2d" else f"_{args.case}"
     tag = sim.particles.tag
     results = {

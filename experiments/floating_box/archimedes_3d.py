@@ -33,9 +33,9 @@ import json
 from pathlib import Path
 
 import numpy as np
-from floating_box import far_from, surface_level, zero_pressure_level  # this folder's
+from floating_box import far_from, far_levels  # this folder's
 
-from emps_jax import config
+from emps_jax import analysis, config
 from emps_jax.rollout import Simulation
 from emps_jax.state import Tag
 
@@ -46,15 +46,11 @@ def frame_levels(x, p, fluid, lo, hi, cfg):
     """Levels (m), pressure slope (/ rho0 g) and rho_count / rho0 of one frame;
     the boxes' footprints are [lo_k, hi_k] (B, 2)."""
     l0, tank, g, rho0 = cfg.numerics.l0, cfg.scene.tank, cfg.physics.g, cfg.physics.rho0
-    margin = 2 * l0
     grid = np.stack(
         np.meshgrid(*[(np.arange(round(t / l0)) + 0.5) * l0 for t in tank[:2]]), -1
     )
-    n_columns = int(far_from(grid, lo, hi, tank, margin).sum())
-    far = fluid & far_from((np.floor(x[:, :2] / l0) + 0.5) * l0, lo, hi, tank, margin)
-    top = surface_level(x[far], l0)
-    deep = far & (x[:, 2] < top - 3 * l0) & (x[:, 2] > 3 * l0)
-    zero, slope = zero_pressure_level(x[deep, 2], p[deep])
+    n_columns = int(far_from(grid, lo, hi, tank, 2 * l0).sum())
+    top, zero, slope, deep = far_levels(x, p, fluid, lo, hi, tank, l0)
     count = deep.sum() * l0**3 / (n_columns * l0 * l0 * (top - 6 * l0))
     return top, zero, -slope / (rho0 * g), count
 
@@ -78,9 +74,7 @@ def main():
     t = frames["t"]
     late = t >= 0.75 * t[-1]
     bottoms = frames["body_x"][:, :, 2] - 0.5 * heights  # (F, B), if upright
-    tilt = np.degrees(  # (F, B) rotation angles: the bottoms need them small
-        2 * np.arcsin(np.clip(np.linalg.norm(frames["body_q"][..., 1:], axis=-1), 0, 1))
-    )
+    tilt = analysis.rotation_angle_deg(frames["body_q"])  # (F, B): must stay small
     rows = np.array(
         [
             frame_levels(

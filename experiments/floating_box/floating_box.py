@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from emps_jax import config
+from emps_jax import analysis, config
 from emps_jax.rollout import Simulation
 from emps_jax.state import Tag
 
@@ -64,25 +64,39 @@ def far_from(xy, lo, hi, tank, margin):
     return ok
 
 
+def far_levels(x, p, fluid, lo, hi, tank, l0):
+    """One 3D frame's still-water levels from the fluid columns more than 2 l0
+    from the walls and from every footprint [lo_k, hi_k] (B, 2): the column
+    tops (``surface_level``), m; where a line fit of the pressure more than
+    3 l0 under them (and 3 l0 above the floor) reaches zero, m; that fit's
+    slope dp/dz, Pa/m; and the (N,) mask of the fitted particles."""
+    columns = (np.floor(x[:, :2] / l0) + 0.5) * l0
+    far = fluid & far_from(columns, lo, hi, tank, 2 * l0)
+    top = surface_level(x[far], l0)
+    deep = far & (x[:, 2] < top - 3 * l0) & (x[:, 2] > 3 * l0)
+    zero, slope = zero_pressure_level(x[deep, 2], p[deep])
+    return top, zero, slope, deep
+
+
 def far_field_levels(frames, fluid, blk, late, cfg) -> dict:
-    """3D: still-water levels from the columns more than 2 l0 from the walls
-    and from the box's footprint, over the ``late`` frames: ``far_top`` (the
-    column tops, as ``surface_level``) and ``far_zero_pressure`` (where a
-    line fit of the pressure more than 3 l0 under far_top reaches zero).
-    Returns {name: (level (F',), box bottom (F',))}, m."""
+    """3D: ``far_levels`` of the box's ``late`` frames: ``far_top`` and
+    ``far_zero_pressure``. Returns {name: (level (F',), box bottom (F',))}, m."""
     l0, tank = cfg.numerics.l0, cfg.scene.tank
     half = 0.5 * (np.asarray(blk.max) - np.asarray(blk.min))
     tops, zeros, bottoms = [], [], []
     for k in np.nonzero(late)[0]:
-        x, p, com = frames["x"][k], frames["p"][k], frames["body_x"][k, 0]
-        columns = (np.floor(x[:, :2] / l0) + 0.5) * l0
-        far = fluid & far_from(
-            columns, [com[:2] - half[:2]], [com[:2] + half[:2]], tank, 2 * l0
+        com = frames["body_x"][k, 0]
+        top, zero, _, _ = far_levels(
+            frames["x"][k],
+            frames["p"][k],
+            fluid,
+            [com[:2] - half[:2]],
+            [com[:2] + half[:2]],
+            tank,
+            l0,
         )
-        top = surface_level(x[far], l0)
-        deep = far & (x[:, 2] < top - 3 * l0) & (x[:, 2] > 3 * l0)
         tops.append(top)
-        zeros.append(zero_pressure_level(x[deep, 2], p[deep])[0])
+        zeros.append(zero)
         bottoms.append(com[2] - half[2])
     bottoms = np.asarray(bottoms)
     return {
@@ -118,10 +132,7 @@ def run(overrides=(), case="floating_box_2d"):
     levels = {}
     if vert == 2:  # 3D: the level also away from every wall and the box
         levels = far_field_levels(frames, fl, blk, late, cfg)
-    tilt = np.degrees(  # rotation angle of the box, from its quaternion
-        2
-        * np.arcsin(np.clip(np.linalg.norm(frames["body_q"][:, 0, 1:], axis=-1), 0, 1))
-    )
+    tilt = analysis.rotation_angle_deg(frames["body_q"][:, 0])
     dz = z - z[late].mean()
     crossings = t[1:][np.sign(dz[1:]) != np.sign(dz[:-1])]
     period = (
