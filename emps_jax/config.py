@@ -85,8 +85,11 @@ class Numerics:
     )
     runaway_speed: float = 4.0  # in u_max: a faster particle stops the run
     # list columns per iteration of the predictor and gradient sums; 0: auto
-    # (one fused pass for lists up to 64 wide, as in 2D; blocks of 8 beyond)
+    # (one fused pass over the whole list, the fastest measured)
     pair_block: int = 0
+    # how the pair sums hold vectors: "split" (d arrays, one per component;
+    # the faster on CPU) or "rows" ((..., d) arrays)
+    pair_layout: str = "split"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -415,6 +418,10 @@ def validate(cfg: Config) -> None:
     if nu.pair_block < 0:
         raise ConfigError(
             f"numerics.pair_block must be >= 0 (0: auto), got {nu.pair_block}"
+        )
+    if nu.pair_layout not in ("split", "rows"):
+        raise ConfigError(
+            f"numerics.pair_layout must be split or rows, got {nu.pair_layout!r}"
         )
     if nu.capacity_multiplier < 1:
         raise ConfigError(

@@ -50,6 +50,12 @@ class FluidParams:
     domain_lo: tuple[float, ...]
     domain_hi: tuple[float, ...]
     pair_block: int = 0  # numerics.pair_block (0: auto, ``pair_block``)
+    pair_layout: str = "split"  # numerics.pair_layout
+
+    @property
+    def pair_split(self) -> bool:
+        """``kernels.field_sum``'s split for numerics.pair_layout."""
+        return self.pair_layout == "split"
 
     @property
     def courant(self) -> float:
@@ -120,6 +126,7 @@ def make_params(
         domain_lo=tuple(float(v) for v in domain_lo),
         domain_hi=tuple(float(v) for v in domain_hi),
         pair_block=nu.pair_block,
+        pair_layout=nu.pair_layout,
     )
 
 
@@ -134,7 +141,9 @@ def density_and_pressure(x, idx, tag, params: FluidParams, rows: int | None = No
     dummies and padding get P = 0. Returns (n, p), each (N,). ``rows``: only
     the first rows are evaluated (the others, dummies, get n = 0)."""
     rows = x.shape[0] if rows is None else rows
-    n = kernels.number_density(x, idx, tag, params.re_density, params.l0, rows)
+    n = kernels.number_density(
+        x, idx, tag, params.re_density, params.l0, rows, split=params.pair_split
+    )
     n = _pad_rows(n, x.shape[0])
     has_pressure = (tag == Tag.FLUID) | (tag == Tag.WALL) | (tag == Tag.RIGID)
     return n, pressure(n, params.ref_density.n0, params.rho0, params.c, has_pressure)
@@ -166,9 +175,11 @@ def make_step(
     the caller rebuilds it, and a particle that moved more than skin/2 since
     the last build raises ``Error.STALE_LIST``. ``block``: list columns that
     the predictor and gradient passes visit at once (``kernels.field_sum``;
-    None: ``pair_block(params.pair_block, K)`` for a list K wide)."""
+    None: ``pair_block(params.pair_block, K)`` for a list K wide). The
+    passes hold vectors as ``params.pair_layout`` says (``kernels.field_sum``)."""
     dt, dim = params.dt, params.dim
     safe_r = params.l0
+    split = params.pair_split
     rows = None if tag is None else row_counts(tag)
 
     def step(state: State, nbr: NeighborList) -> tuple[State, NeighborList]:
@@ -191,7 +202,7 @@ def make_step(
 
         # (only the terms that are switched on are summed)
         def predictor_terms(pairs, v_i, v_j):
-            dv = v_j - v_i
+            dv = kernels.difference(v_j, v_i)
             terms = {}
             if params.nu > 0:
                 terms["lap"] = kernels.laplacian_term(pairs, dv, params.re_laplacian)
@@ -210,7 +221,7 @@ def make_step(
             if on
         }
         sums = kernels.field_sum(
-            predictor_terms, x, v, tag, nbr.idx, n_moving, init, safe_r, columns
+            predictor_terms, x, v, tag, nbr.idx, n_moving, init, safe_r, columns, split
         )
         sums = {k: _pad_rows(a, n_all) for k, a in sums.items()}
         lap_scale = 2.0 * dim / (params.ref_laplacian.lambda0 * params.ref_laplacian.n0)
@@ -241,6 +252,7 @@ def make_step(
             safe_r,
             n_moving,
             columns,
+            split,
         )
         grad_p = _pad_rows(grad_p, n_all)
         if params.local_density:
@@ -300,20 +312,17 @@ def make_step(
     return step
 
 
-FUSED_UP_TO_WIDTH = 64  # list columns: one fused pass up to, blocks of 8 beyond
-
-
 def pair_block(setting: int, width: int) -> int:
     """List columns per iteration of the predictor and gradient passes for a
     list ``width`` columns wide: ``setting`` (``numerics.pair_block``) if
-    positive, else one fused pass up to ``FUSED_UP_TO_WIDTH`` columns (2D
-    lists, 26-40 wide: 1.2-1.8x faster steps than one column at a time from
-    2 000 to 90 000 particles, and a reverse pass 1.5x faster) and blocks of 8
-    beyond (3D lists, about 100 wide: 1.2x faster than fused or 4, 1.3x
-    faster than one column); ``experiments/bench/blocks.py``."""
-    if setting > 0:
-        return setting
-    return kernels.FUSED if width <= FUSED_UP_TO_WIDTH else 8
+    positive, else one fused pass over the whole list, the fastest measured
+    with the split layout and one reduction per pass (``kernels.sum_pairs``)
+    at every size, 2D lists about 30 wide and 3D about 100 wide: steps
+    1.1-1.6x faster than with blocks of 4, 8 or 16 columns
+    (``experiments/bench/blocks.py``). Blocks bound the (rows, block)
+    intermediates where memory is short."""
+    del width  # the choice no longer depends on it
+    return setting if setting > 0 else kernels.FUSED
 
 
 def _pad_rows(a, n: int):

@@ -4,9 +4,18 @@ number density (9), pressure gradient (2), Laplacian (3) and the collision guard
 Radii ``re`` are in metres. Neighbour sums run over a dense (N, K) index array
 ``idx`` in jax-md's convention: ``idx[i, k] == N`` marks an empty slot. They
 visit the columns of ``idx`` in blocks (``field_sum``): all at once (one
-fused pass, the fastest on CPU for 2D lists about 30 wide, forward and
-reverse), a few at a time (blocks of 8 for 3D lists about 100 wide), or one
-at a time (no (N, K) intermediate at all).
+fused pass, the fastest on CPU), a few at a time, or one at a time (smaller
+(N, b) intermediates).
+
+How a pass is written decides its speed on CPU more than what it computes
+(``experiments/bench/layout.py``):
+
+* vectors on pairs are split by component (``Vector``: d arrays shaped like
+  the pairs' r), gathered one coordinate at a time, not held as (R, K, d)
+  arrays, whose minor axis of 2 or 3 XLA handles poorly;
+* all the sums of a pass are one variadic reduction (``sum_pairs``), so that
+  XLA evaluates the terms once per pair in one loop rather than once per
+  output component, with their shared parts stored between.
 """
 
 from __future__ import annotations
@@ -62,11 +71,42 @@ def lattice_reference(dim: int, l0: float, re: float) -> Reference:
     return Reference(n0=n0, n0_grad=n0_grad, lambda0=r2w / n0)
 
 
+# A vector on pairs: d arrays shaped like the pairs' r (split layout), or one
+# array with a trailing axis of d (row layout); the helpers below take both.
+Vector = tuple | Array
+
+
+def components(a: Array) -> tuple:
+    """(M, d) -> d arrays (M,): a vector field split by component."""
+    return tuple(a[:, c] for c in range(a.shape[1]))
+
+
+def difference(a: Vector, b: Vector) -> Vector:
+    """a - b, component by component."""
+    if isinstance(a, tuple):
+        return tuple(u - v for u, v in zip(a, b, strict=True))
+    return a - b
+
+
+def dot(a: Vector, b: Vector) -> Array:
+    """sum over components of a * b (shaped like one component)."""
+    if isinstance(a, tuple):
+        return sum(u * v for u, v in zip(a, b, strict=True))
+    return jnp.sum(a * b, axis=-1)
+
+
+def scaled(coef: Array, a: Vector) -> Vector:
+    """coef * a, component by component (coef shaped like one component)."""
+    if isinstance(a, tuple):
+        return tuple(coef * u for u in a)
+    return coef[..., None] * a
+
+
 class Pairs(NamedTuple):
     """Geometry of each particle with its listed neighbours: all of them
-    (fields (R, K) and (R, K, d)) or a block of b columns ((R, b), (R, b, d)).
+    (fields (R, K)) or a block of b columns ((R, b)).
 
-    dx: x_j - x_i, m.  r: |x_j - x_i|, m, with a safe value (not 0) where
+    dx: x_j - x_i, m, a ``Vector``.  r: |x_j - x_i|, m, with a safe value (not 0) where
     ``valid`` is False.  valid: the slot holds a real pair.  j: neighbour
     index, clipped to N - 1 on empty slots.  tag_j: the neighbour's tag.
     """
@@ -78,7 +118,9 @@ class Pairs(NamedTuple):
     tag_j: Array
 
 
-def pairs_of(x: Array, idx: Array, tag: Array, safe_r: float) -> Pairs:
+def pairs_of(
+    x: Array, idx: Array, tag: Array, safe_r: float, split: bool = False
+) -> Pairs:
     """Pairs of the first R particles with their neighbours in idx, (R, K) or
     one column (R,) (N marks an empty slot), R <= N: the rows of the list that
     a pass needs (particles are ordered fluid, rigid, wall, dummy, so the
@@ -86,30 +128,36 @@ def pairs_of(x: Array, idx: Array, tag: Array, safe_r: float) -> Pairs:
 
     Empty slots and coincident particles get r = safe_r, so that 1/r stays
     finite in the forward pass and in gradients (guard before dividing).
+    split: dx as d arrays shaped like r, gathered one coordinate at a time;
+    else one (..., d) array.
     """
     n, rows = x.shape[0], idx.shape[0]
     j = jnp.minimum(idx, n - 1)
-    own = x[:rows]
-    dx = x[j] - own.reshape(own.shape[:1] + (1,) * (idx.ndim - 1) + own.shape[1:])
-    r2 = jnp.sum(dx * dx, axis=-1)
+    column = (1,) * (idx.ndim - 1)
+    if split:
+        dx = tuple(c[j] - c[:rows].reshape((rows,) + column) for c in components(x))
+    else:
+        dx = x[j] - x[:rows].reshape((rows,) + column + x.shape[1:])
+    r2 = dot(dx, dx)
     valid = (idx < n) & (r2 > 0.0)
     r = jnp.sqrt(jnp.where(valid, r2, safe_r * safe_r))
     return Pairs(dx=dx, r=r, valid=valid, j=j, tag_j=tag[j])
 
 
-def _column(x, fields, tag, idx_col, rows: int, safe_r: float):
+def _split(tree):
+    """Every (M, d) leaf of a pytree as d (M,) arrays."""
+    return jax.tree.map(lambda a: components(a) if a.ndim == 2 else a, tree)
+
+
+def _column(x, fields, tag, idx_col, rows: int, safe_r: float, split: bool):
     """Pairs of the first ``rows`` particles with the neighbours in a block of
     columns (rows, b) of the list, and the fields at both ends:
-    (pairs, own (rows, 1, ...), nb (rows, b, ...))."""
-    pairs = pairs_of(x, idx_col, tag, safe_r)
-    own = jax.tree.map(lambda a: _expand(a[:rows]), fields)
+    (pairs, own (rows, 1, ...), nb (rows, b, ...)); with ``split``, fields
+    already split by ``_split``."""
+    pairs = pairs_of(x, idx_col, tag, safe_r, split)
+    own = jax.tree.map(lambda a: a[:rows].reshape((rows, 1) + a.shape[1:]), fields)
     nb = jax.tree.map(lambda a: a[pairs.j], fields)
     return pairs, own, nb
-
-
-def _expand(a):
-    """(R, ...) -> (R, 1, ...): a row's value against its block of pairs."""
-    return a.reshape(a.shape[:1] + (1,) + a.shape[1:])
 
 
 def _blocks(idx, block: int):
@@ -121,31 +169,70 @@ def _blocks(idx, block: int):
     return jnp.concatenate([idx, pad], axis=1).reshape(r, nb, block).transpose(1, 0, 2)
 
 
-def field_sum(term, x, fields, tag, idx, rows: int, init, safe_r: float, block=1):
+@jax.custom_jvp
+def sum_pairs(terms: tuple) -> tuple:
+    """Each (R, b, ...) array of ``terms`` summed over its pairs (axis 1), all
+    in one variadic reduction: XLA then evaluates the terms once per pair in
+    one loop instead of once per output with the shared parts stored
+    between (the 2D 90 k predictor 2x faster, ``experiments/bench/layout.py``).
+    Derivatives are those of plain sums (``jnp.sum``)."""
+    zeros = tuple(jnp.zeros((), a.dtype) for a in terms)
+
+    def add(a, b):
+        return tuple(u + v for u, v in zip(a, b, strict=True))
+
+    return tuple(lax.reduce(terms, zeros, add, (1,)))
+
+
+@sum_pairs.defjvp
+def _sum_pairs_jvp(primals, tangents):
+    (terms,), (dterms,) = primals, tangents
+    return sum_pairs(terms), tuple(jnp.sum(t, axis=1) for t in dterms)
+
+
+def field_sum(
+    term, x, fields, tag, idx, rows: int, init, safe_r: float, block=1, split=True
+):
     """sum over neighbours of term(pairs, f_i, f_j) for the first ``rows`` rows
     of idx; returns a pytree shaped like ``init`` (rows, ...).
 
-    fields: a pytree of per-particle arrays (N, ...) (velocities, pressures)
-    that ``term`` sees at the pair's own end (f_i, (rows, 1, ...)) and at its
-    neighbours (f_j, (rows, b, ...)); x: (N, d); idx: (R_list, K), R_list >= rows.
+    fields: a pytree of per-particle arrays, (N,) scalars (pressures) or
+    (N, d) vectors (velocities), that ``term`` sees at the pair's own end
+    (f_i, (rows, 1)) and at its neighbours (f_j, (rows, b)), vectors as a
+    ``Vector``; x: (N, d); idx: (R_list, K), R_list >= rows. ``term``
+    returns a pytree shaped like ``init`` whose (rows, d) leaves are
+    ``Vector``s of pairs.
 
     block: list columns visited at once (``lax.fori_loop`` over blocks of b
-    columns; b >= K, e.g. ``FUSED``: one fused pass over the whole list).
-    On CPU one fused pass is the fastest for 2D lists (about 30 wide) from
-    2 000 to 90 000 particles, forward and reverse; for 3D lists (about 100
-    wide) blocks of 8 are (``experiments/bench/blocks.py``).
+    columns; b >= K, e.g. ``FUSED``: one fused pass over the whole list, the
+    fastest on CPU in 2D and 3D, ``experiments/bench/blocks.py``).
+
+    split: vectors in the split layout (``Vector``; the faster on CPU in 2D
+    and 3D, forward and reverse, ``experiments/bench/layout.py``), else as
+    (..., d) arrays.
     """
     k = idx.shape[1]
+    if split:
+        fields, acc = _split(fields), _split(init)
+    else:
+        acc = init
+
+    def add(acc, idx_block):
+        out = term(*_column(x, fields, tag, idx_block, rows, safe_r, split))
+        leaves, tree = jax.tree.flatten(out)
+        sums = jax.tree.unflatten(tree, sum_pairs(tuple(leaves)))
+        return jax.tree.map(jnp.add, acc, sums)
+
     if block >= k:
-        out = term(*_column(x, fields, tag, idx[:rows], rows, safe_r))
-        return jax.tree.map(lambda a, o: a + jnp.sum(o, axis=1), init, out)
-    idx_b = _blocks(idx[:rows], block)
-
-    def body(i, acc):
-        out = term(*_column(x, fields, tag, idx_b[i], rows, safe_r))
-        return jax.tree.map(lambda a, o: a + jnp.sum(o, axis=1), acc, out)
-
-    return lax.fori_loop(0, idx_b.shape[0], body, init)
+        acc = add(acc, idx[:rows])
+    else:
+        idx_b = _blocks(idx[:rows], block)
+        acc = lax.fori_loop(0, idx_b.shape[0], lambda i, a: add(a, idx_b[i]), acc)
+    if not split:
+        return acc
+    return jax.tree.map(
+        lambda a, s: jnp.stack(s, axis=1) if a.ndim == 2 else s, init, acc
+    )
 
 
 def pushes(tag: Array) -> Array:
@@ -169,28 +256,28 @@ def density_term(pairs: Pairs, re: float) -> Array:
 def gradient_term(pairs: Pairs, p_sum: Array, re: float) -> Array:
     """(P_j + P_i) (x_j - x_i) / r^2 w_grad(r) over ``pushes`` neighbours;
     summed and scaled by d / n0_grad, eq. (2). p_sum: P_i + P_j of each pair,
-    Pa, shaped like pairs.r."""
+    Pa, shaped like pairs.r. Returns a ``Vector``."""
     mask = pairs.valid & pushes(pairs.tag_j)
     coef = jnp.where(mask, p_sum * weight_gradient(pairs.r, re) / pairs.r**2, 0.0)
-    return coef[..., None] * pairs.dx
+    return scaled(coef, pairs.dx)
 
 
-def laplacian_term(pairs: Pairs, du: Array, re: float) -> Array:
+def laplacian_term(pairs: Pairs, du: Vector, re: float) -> Vector:
     """(u_j - u_i) w(r) over ``pushes`` neighbours; summed and scaled by
-    2d / (lambda0 n0), eq. (3). du: (N, d)."""
+    2d / (lambda0 n0), eq. (3). du: u_j - u_i, a ``Vector``."""
     mask = pairs.valid & pushes(pairs.tag_j)
-    return jnp.where(mask, weight(pairs.r, re), 0.0)[..., None] * du
+    return scaled(jnp.where(mask, weight(pairs.r, re), 0.0), du)
 
 
 def collision_term(
-    pairs: Pairs, dv: Array, distance: float, restitution: float
-) -> Array:
+    pairs: Pairs, dv: Vector, distance: float, restitution: float
+) -> Vector:
     """Velocity change of i from an inelastic collision (coefficient
     ``restitution``) along the line of centres with j, if the pair is closer
-    than ``distance`` (m) and closing. dv: (N, d) v_j - v_i. Fixed neighbours
+    than ``distance`` (m) and closing. dv: v_j - v_i, a ``Vector``. Fixed neighbours
     (walls, dummies) are infinitely heavy; other particles have equal masses.
     Summed over j (Jacobi); apply to moving particles only."""
-    closing = -jnp.sum(dv * pairs.dx, axis=-1)  # |x_j - x_i| times the closing speed
+    closing = -dot(dv, pairs.dx)  # |x_j - x_i| times the closing speed
     share = jnp.where(is_fixed(pairs.tag_j), 1.0, 0.5)
     mask = (
         pairs.valid
@@ -199,7 +286,7 @@ def collision_term(
         & (pairs.tag_j != Tag.INACTIVE)
     )
     coef = jnp.where(mask, -(1.0 + restitution) * share * closing / pairs.r**2, 0.0)
-    return coef[..., None] * pairs.dx
+    return scaled(coef, pairs.dx)
 
 
 FUSED = 1 << 30  # a block wider than any list: one fused pass (``field_sum``)
@@ -213,9 +300,11 @@ def number_density(
     safe_r: float,
     rows: int | None = None,
     block: int = FUSED,
+    split: bool = True,
 ) -> Array:
     """n_i = sum_j w(r_ij) (eq. 9 without rho0 / n0) of the first ``rows``
-    rows of idx (all by default). Returns (rows,). block: ``field_sum``."""
+    rows of idx (all by default). Returns (rows,). block, split:
+    ``field_sum``."""
     rows = idx.shape[0] if rows is None else rows
     return field_sum(
         lambda pr, _i, _j: density_term(pr, re),
@@ -227,6 +316,7 @@ def number_density(
         jnp.zeros(rows, x.dtype),
         safe_r,
         block,
+        split,
     )
 
 
@@ -240,10 +330,11 @@ def pressure_gradient(
     safe_r: float,
     rows: int | None = None,
     block: int = 1,
+    split: bool = True,
 ) -> Array:
     """<grad P>_i = d/n0_grad sum_j (P_j + P_i) (x_j - x_i)/r^2 w_grad(r) (eq. 2)
     of the first ``rows`` rows of idx (all by default). p: (N,) Pa.
-    Returns (rows, d), Pa/m. block: ``field_sum``."""
+    Returns (rows, d), Pa/m. block, split: ``field_sum``."""
     dim = x.shape[1]
     rows = idx.shape[0] if rows is None else rows
     total = field_sum(
@@ -256,6 +347,7 @@ def pressure_gradient(
         jnp.zeros_like(x[:rows]),
         safe_r,
         block,
+        split,
     )
     return (dim / ref.n0_grad) * total
 
@@ -268,7 +360,7 @@ def laplacian(
     dim = x.shape[1]
     rows = idx.shape[0]
     total = field_sum(
-        lambda pr, u_i, u_j: laplacian_term(pr, u_j - u_i, re),
+        lambda pr, u_i, u_j: laplacian_term(pr, difference(u_j, u_i), re),
         x,
         u,
         tag,
@@ -292,7 +384,7 @@ def collision_impulse(
     """Summed ``collision_term`` of every particle, (N, d) m/s (unmasked)."""
 
     def term(pr, v_i, v_j):
-        return collision_term(pr, v_j - v_i, distance, restitution)
+        return collision_term(pr, difference(v_j, v_i), distance, restitution)
 
     rows = idx.shape[0]
     return field_sum(

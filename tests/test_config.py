@@ -60,6 +60,7 @@ def test_toml_round_trip_and_overrides():
             ["max[0]", "negative size"],
         ),
         (base(numerics={"dtype": "float16"}), ["numerics.dtype", "float16"]),
+        (base(numerics={"pair_layout": "soa"}), ["numerics.pair_layout", "soa"]),
         (base(numerics={"l0": "fine"}), ["numerics.l0", "number"]),
         (base(time={"save_dt": 2.0}), ["time.save_dt"]),
         (base(numerics={"l0": 0.5}), ["numerics.l0", "thinnest"]),

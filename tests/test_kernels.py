@@ -126,10 +126,11 @@ def test_collision_stops_closing_pair_and_keeps_momentum():
     np.testing.assert_allclose(hit[0, 0], -1.2, rtol=1e-12)
 
 
-def test_blocks_change_no_derivative():
+def test_blocks_and_layout_change_no_derivative():
     """Reverse-mode derivatives of a neighbour sum do not depend on how many
-    list columns a pass visits at once (``field_sum``'s block), on a jittered
-    lattice with a wall layer and list rows for fluid and walls only."""
+    list columns a pass visits at once (``field_sum``'s block) nor on how it
+    holds vectors (``split``), on a jittered lattice with a wall layer and
+    list rows for fluid and walls only."""
     import jax
 
     l0, re = 1.0, 2.1
@@ -144,23 +145,25 @@ def test_blocks_change_no_derivative():
     p = jnp.asarray(rng.uniform(0, 5, len(x)))
     w = jnp.asarray(rng.normal(size=(64, 2)))
 
-    def loss(xs, u, p, block):
-        n = kernels.number_density(xs, idx, tag, re, l0, 76, block)
-        g = kernels.pressure_gradient(xs, idx, tag, p, re, ref, l0, 64, block)
+    def loss(xs, u, p, block, split):
+        n = kernels.number_density(xs, idx, tag, re, l0, 76, block, split)
+        g = kernels.pressure_gradient(xs, idx, tag, p, re, ref, l0, 64, block, split)
 
         def term(pairs, u_i, u_j):
-            return kernels.laplacian_term(
-                pairs, u_j - u_i, re
-            ) + kernels.collision_term(pairs, u_j - u_i, 1.5 * l0, 0.2)
+            du = kernels.difference(u_j, u_i)
+            lap = kernels.laplacian_term(pairs, du, re)
+            hit = kernels.collision_term(pairs, du, 1.5 * l0, 0.2)
+            return jax.tree.map(jnp.add, lap, hit)
 
         lap = kernels.field_sum(
-            term, xs, u, tag, idx, 64, jnp.zeros((64, 2)), l0, block
+            term, xs, u, tag, idx, 64, jnp.zeros((64, 2)), l0, block, split
         )
         return jnp.sum(n**2) + jnp.sum(w * g * g) + jnp.sum(w * lap**2)
 
     grads = [
-        jax.grad(loss, argnums=(0, 1, 2))(jnp.asarray(x), u, p, b)
+        jax.grad(loss, argnums=(0, 1, 2))(jnp.asarray(x), u, p, b, split)
         for b in (1, 4, kernels.FUSED)
+        for split in (True, False)
     ]
     for other in grads[1:]:
         for a, b in zip(grads[0], other, strict=True):

@@ -149,12 +149,14 @@ def test_skipping_dummy_and_wall_rows_changes_nothing_but_dummy_n():
         a, b = fast(*a), full(*b)
     moving, walls = fluid.row_counts(sim.particles.tag)
     assert moving < walls < sim.n_particles  # rows really were skipped
-    for name in ("x", "v", "p"):
+    # round-off: the row count changes the order of the reductions' sums
+    # (pressures of ~1e3 Pa then differ by up to 6e-14 relative)
+    for name, rtol, atol in (("x", 0, 1e-12), ("v", 0, 1e-12), ("p", 1e-12, 0)):
         np.testing.assert_allclose(
             getattr(a[0].particles, name),
             getattr(b[0].particles, name),
-            rtol=0,
-            atol=1e-12,
+            rtol=rtol,
+            atol=atol,
         )
     dummy = sim.particles.tag == Tag.DUMMY
     np.testing.assert_allclose(a[0].particles.n[~dummy], b[0].particles.n[~dummy])

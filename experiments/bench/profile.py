@@ -49,6 +49,42 @@ def best_ms(fn, *args, reps: int = 5, per: int = 1) -> float:
     return 1e3 * best / per
 
 
+def timed_rounds(fns: dict, rounds: int) -> dict:
+    """{key: (jitted fn, args, steps per call)} -> {key: [best ms per step of
+    each round]}: every function in turn, best of 3 per round, so that the
+    machine's drift falls on all alike."""
+    for f, a, _ in fns.values():
+        jax.block_until_ready(f(*a))
+    ms = {k: [] for k in fns}
+    for _ in range(rounds):
+        for k, (f, a, per) in fns.items():
+            best = np.inf
+            for _ in range(3):
+                t0 = time.perf_counter()
+                jax.block_until_ready(f(*a))
+                best = min(best, time.perf_counter() - t0)
+            ms[k].append(1e3 * best / per)
+    return ms
+
+
+def predictor_pass(p, moving: int, block: int, split: bool = True):
+    """The step's predictor sums alone (Laplacian and collision guard over
+    the first ``moving`` rows): fn(x, v, idx, tag) -> {"lap", "hit"}."""
+
+    def predictor(x, v, idx, t):
+        def terms(pairs, v_i, v_j):
+            dv = kernels.difference(v_j, v_i)
+            return {
+                "lap": kernels.laplacian_term(pairs, dv, p.re_laplacian),
+                "hit": kernels.collision_term(pairs, dv, p.collision_distance, 0.2),
+            }
+
+        init = {k: jnp.zeros_like(v[:moving]) for k in ("lap", "hit")}
+        return kernels.field_sum(terms, x, v, t, idx, moving, init, p.l0, block, split)
+
+    return predictor
+
+
 def profile(name: str) -> dict:
     case, res, tank, block = CASES[name]
     overrides = [
@@ -114,17 +150,7 @@ def profile(name: str) -> dict:
         2,
     )
 
-    def predictor(x, v, idx, t):
-        def terms(pairs, v_i, v_j):
-            dv = v_j - v_i
-            return {
-                "lap": kernels.laplacian_term(pairs, dv, p.re_laplacian),
-                "hit": kernels.collision_term(pairs, dv, p.collision_distance, 0.2),
-            }
-
-        init = {k: jnp.zeros_like(v[:moving]) for k in ("lap", "hit")}
-        return kernels.field_sum(terms, x, v, t, idx, moving, init, p.l0, block)
-
+    predictor = predictor_pass(p, moving, block)
     row["predictor_ms"] = round(best_ms(predictor, x, v, idx, t), 2)
     return row
 
