@@ -174,7 +174,7 @@ def sum_pairs(terms: tuple) -> tuple:
     """Each (R, b, ...) array of ``terms`` summed over its pairs (axis 1), all
     in one variadic reduction: XLA then evaluates the terms once per pair in
     one loop instead of once per output with the shared parts stored
-    between (the 2D 90 k predictor 2x faster, ``experiments/bench/layout.py``).
+    between (the 2D 90 k predictor pass alone 29 -> 11 ms, timed in turns).
     Derivatives are those of plain sums (``jnp.sum``)."""
     zeros = tuple(jnp.zeros((), a.dtype) for a in terms)
 
