@@ -175,7 +175,7 @@ def make_step(
     the caller rebuilds it, and a particle that moved more than skin/2 since
     the last build raises ``Error.STALE_LIST``. ``block``: list columns that
     the predictor and gradient passes visit at once (``kernels.field_sum``;
-    None: ``pair_block(params.pair_block, K)`` for a list K wide). The
+    None: ``pair_block(params.pair_block)``). The
     passes hold vectors as ``params.pair_layout`` says (``kernels.field_sum``)."""
     dt, dim = params.dt, params.dim
     safe_r = params.l0
@@ -191,8 +191,7 @@ def make_step(
         fluid = tag == Tag.FLUID
         moving = fluid | (tag == Tag.RIGID)  # bodies move as fluid first (13)
         members = state.members
-        width = nbr.idx.shape[1]
-        columns = pair_block(params.pair_block, width) if block is None else block
+        columns = pair_block(params.pair_block) if block is None else block
 
         # 1-2. collision guard and predictor at r^k, in one pass over the pairs.
         ref0 = nbr.reference_position
@@ -312,16 +311,15 @@ def make_step(
     return step
 
 
-def pair_block(setting: int, width: int) -> int:
-    """List columns per iteration of the predictor and gradient passes for a
-    list ``width`` columns wide: ``setting`` (``numerics.pair_block``) if
+def pair_block(setting: int) -> int:
+    """List columns per iteration of the predictor and gradient passes:
+    ``setting`` (``numerics.pair_block``) if
     positive, else one fused pass over the whole list, the fastest measured
     with the split layout and one reduction per pass (``kernels.sum_pairs``)
     at every size, 2D lists about 30 wide and 3D about 100 wide: steps
     1.1-1.6x faster than with blocks of 4, 8 or 16 columns
     (``experiments/bench/blocks.py``). Blocks bound the (rows, block)
     intermediates where memory is short."""
-    del width  # the choice no longer depends on it
     return setting if setting > 0 else kernels.FUSED
 
 

@@ -111,7 +111,7 @@ class Pairs(NamedTuple):
     index, clipped to N - 1 on empty slots.  tag_j: the neighbour's tag.
     """
 
-    dx: Array
+    dx: Vector
     r: Array
     valid: Array
     j: Array
@@ -119,7 +119,7 @@ class Pairs(NamedTuple):
 
 
 def pairs_of(
-    x: Array, idx: Array, tag: Array, safe_r: float, split: bool = False
+    x: Array, idx: Array, tag: Array, safe_r: float, split: bool = True
 ) -> Pairs:
     """Pairs of the first R particles with their neighbours in idx, (R, K) or
     one column (R,) (N marks an empty slot), R <= N: the rows of the list that

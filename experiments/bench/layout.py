@@ -69,7 +69,7 @@ def scene_times(name: str) -> list[dict]:
     x, t = st.particles.x, st.particles.tag
     nbr = nb.allocate(x)
     idx = nbr.idx
-    block = fluid.pair_block(p.pair_block, idx.shape[1])
+    block = fluid.pair_block(p.pair_block)
     v = st.particles.v + 0.01 * jnp.sin(300.0 * x)  # not zero, not uniform
     pr = jnp.abs(x[:, 0]) * 1e3
     fns = {}

@@ -121,7 +121,7 @@ def profile(name: str) -> dict:
         key = "step_ms_with_list_check" if update else "step_ms"
         row[key] = round(best_ms(scan, st, nbr, reps=3, per=20), 2)
     idx = nbr.idx
-    block = fluid.pair_block(p.pair_block, idx.shape[1])  # as the step chooses
+    block = fluid.pair_block(p.pair_block)  # as the step chooses
     row["pair_block"] = "fused" if block >= kernels.FUSED else block
     v = st.particles.v + 0.01
     pr = jnp.abs(x[:, 0]) * 1e3
