@@ -199,29 +199,7 @@ def make_step(
             nbr = neighbours.update(x, nbr)
         ref1 = nbr.reference_position
 
-        # (only the terms that are switched on are summed)
-        def predictor_terms(pairs, v_i, v_j):
-            dv = kernels.difference(v_j, v_i)
-            terms = {}
-            if params.nu > 0:
-                terms["lap"] = kernels.laplacian_term(pairs, dv, params.re_laplacian)
-            if params.collision_distance > 0:
-                terms["hit"] = kernels.collision_term(
-                    pairs, dv, params.collision_distance, params.restitution
-                )
-            return terms
-
-        init = {
-            k: jnp.zeros_like(v[:n_moving])
-            for k, on in (
-                ("lap", params.nu > 0),
-                ("hit", params.collision_distance > 0),
-            )
-            if on
-        }
-        sums = kernels.field_sum(
-            predictor_terms, x, v, tag, nbr.idx, n_moving, init, safe_r, columns, split
-        )
+        sums = predictor_sums(params, x, v, tag, nbr.idx, n_moving, columns, split)
         sums = {k: _pad_rows(a, n_all) for k, a in sums.items()}
         lap_scale = 2.0 * dim / (params.ref_laplacian.lambda0 * params.ref_laplacian.n0)
         accel = jnp.asarray(params.gravity, dtype)
@@ -309,6 +287,31 @@ def make_step(
         )
 
     return step
+
+
+def predictor_sums(
+    params: FluidParams, x, v, tag, idx, rows: int, block: int, split: bool
+) -> dict:
+    """The predictor's sums over the pairs of the first ``rows`` rows of idx,
+    in one pass: "lap", sum (u_j - u_i) w(r) (eq. 3, unscaled), and "hit",
+    the collision guard's velocity change, each (rows, d); only the terms
+    that are switched on (nu > 0, collision_distance > 0). x, v: (N, d) m,
+    m/s; block, split: ``kernels.field_sum``."""
+
+    def terms(pairs, v_i, v_j):
+        dv = kernels.difference(v_j, v_i)
+        out = {}
+        if params.nu > 0:
+            out["lap"] = kernels.laplacian_term(pairs, dv, params.re_laplacian)
+        if params.collision_distance > 0:
+            out["hit"] = kernels.collision_term(
+                pairs, dv, params.collision_distance, params.restitution
+            )
+        return out
+
+    on = {"lap": params.nu > 0, "hit": params.collision_distance > 0}
+    init = {k: jnp.zeros_like(v[:rows]) for k in on if on[k]}
+    return kernels.field_sum(terms, x, v, tag, idx, rows, init, params.l0, block, split)
 
 
 def pair_block(setting: int) -> int:

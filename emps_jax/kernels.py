@@ -107,12 +107,19 @@ class Pairs(NamedTuple):
     (fields (R, K)) or a block of b columns ((R, b)).
 
     dx: x_j - x_i, m, a ``Vector``.  r: |x_j - x_i|, m, with a safe value (not 0) where
-    ``valid`` is False.  valid: the slot holds a real pair.  j: neighbour
-    index, clipped to N - 1 on empty slots.  tag_j: the neighbour's tag.
+    ``valid`` is False; r2: its square, m^2.  valid: the slot holds a real
+    pair.  j: neighbour index, clipped to N - 1 on empty slots.  tag_j: the
+    neighbour's tag.
+
+    Compare distances as r2 against a squared radius where r itself is not
+    needed: a second comparison on r made XLA split the 2D 90 k predictor
+    pass into six loops with the gathers stored between, 2.2x slower
+    (22-28 ms against 10-11, timed in turns).
     """
 
     dx: Vector
     r: Array
+    r2: Array
     valid: Array
     j: Array
     tag_j: Array
@@ -140,8 +147,8 @@ def pairs_of(
         dx = x[j] - x[:rows].reshape((rows,) + column + x.shape[1:])
     r2 = dot(dx, dx)
     valid = (idx < n) & (r2 > 0.0)
-    r = jnp.sqrt(jnp.where(valid, r2, safe_r * safe_r))
-    return Pairs(dx=dx, r=r, valid=valid, j=j, tag_j=tag[j])
+    r2 = jnp.where(valid, r2, safe_r * safe_r)
+    return Pairs(dx=dx, r=jnp.sqrt(r2), r2=r2, valid=valid, j=j, tag_j=tag[j])
 
 
 def _split(tree):
@@ -258,6 +265,8 @@ def gradient_term(pairs: Pairs, p_sum: Array, re: float) -> Array:
     summed and scaled by d / n0_grad, eq. (2). p_sum: P_i + P_j of each pair,
     Pa, shaped like pairs.r. Returns a ``Vector``."""
     mask = pairs.valid & pushes(pairs.tag_j)
+    # r**2, not pairs.r2: dividing by r2 here had XLA split this pass (the
+    # fusion test in tests/test_kernels.py)
     coef = jnp.where(mask, p_sum * weight_gradient(pairs.r, re) / pairs.r**2, 0.0)
     return scaled(coef, pairs.dx)
 
@@ -281,11 +290,11 @@ def collision_term(
     share = jnp.where(is_fixed(pairs.tag_j), 1.0, 0.5)
     mask = (
         pairs.valid
-        & (pairs.r < distance)
+        & (pairs.r2 < distance * distance)
         & (closing > 0.0)
         & (pairs.tag_j != Tag.INACTIVE)
     )
-    coef = jnp.where(mask, -(1.0 + restitution) * share * closing / pairs.r**2, 0.0)
+    coef = jnp.where(mask, -(1.0 + restitution) * share * closing / pairs.r2, 0.0)
     return scaled(coef, pairs.dx)
 
 

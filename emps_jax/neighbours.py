@@ -147,35 +147,69 @@ class Neighbours:
         near = (slots < length[:, None]) & (j != jnp.arange(rows)[:, None])
         return j, near & (jnp.sum(dx * dx, axis=-1) < (self.cutoff + self.skin) ** 2)
 
-    def _build(self, x: Array, width: int, strip: int, old: Array | None = None):
-        """Rebuild from local positions x (N, d): (idx (N, width), error code,
-        most neighbours of a row, longest strip). Streams over the strips.
-        ``old`` (N, width): the list being replaced; the new one is written
-        into its buffer, so that the in-step ``lax.cond`` need not copy the
-        list when it does not rebuild."""
-        n = x.shape[0]
-        rows = n if self.rows is None else self.rows
+    def _near_words(self, x: Array, strip: int):
+        """The strips' candidates of each row as bit masks: bit m of word q
+        is set if slot m of the word's run of the sorted order (``bases`` +
+        m) holds a real pair inside the list's reach. Each strip gives
+        ceil(strip / 32) words; an all-zero word closes the row.
+        Returns order (N,), words (R, W + 1) uint32, bases (R, W + 1),
+        lengths (R, S)."""
         order, starts, lengths = self._candidates(x)
         x_sorted = x[order]
-        me = jnp.arange(rows, dtype=jnp.int32)
-
-        def one_strip(s, carry):
-            idx, count = carry
-            j, near = self._strip_pairs(
+        rows = starts.shape[0]
+        words, bases = [], []
+        for s in range(starts.shape[1]):
+            _, near = self._strip_pairs(
                 x, order, x_sorted, starts[:, s], lengths[:, s], strip
             )
-            slot = count[:, None] + jnp.cumsum(near, axis=1, dtype=jnp.int32) - 1
-            slot = jnp.where(near, slot, width)  # out of range: dropped
-            idx = idx.at[me[:, None], slot].set(j.astype(jnp.int32), mode="drop")
-            return idx, count + jnp.sum(near, axis=1, dtype=jnp.int32)
+            for lo in range(0, strip, 32):
+                bits = near[:, lo : lo + 32].astype(jnp.uint32)
+                shifts = jnp.arange(bits.shape[1], dtype=jnp.uint32)
+                words.append(jnp.sum(bits << shifts, axis=1, dtype=jnp.uint32))
+                bases.append(starts[:, s] + lo)
+        words.append(jnp.zeros(rows, jnp.uint32))
+        bases.append(jnp.zeros(rows, jnp.int32))
+        return order, jnp.stack(words, axis=1), jnp.stack(bases, axis=1), lengths
 
+    def _build(self, x: Array, width: int, strip: int, old: Array | None = None):
+        """Rebuild from local positions x (N, d): (idx (N, width), error code,
+        most neighbours of a row, longest strip).
+
+        The rows' near masks are packed into bit words (``_near_words``) and
+        the list filled one column at a time, each column taking every row's
+        lowest set bit (count trailing zeros) and clearing it: the same list,
+        in the same order, as compacting the masks with a running count and
+        a scatter, in 38 ms instead of 87-92 at 2D 90 k on this CPU (the
+        scatter cost 7 ns an element). ``old`` (N, width): the list being
+        replaced; the new one is written into its buffer, so that the in-step
+        ``lax.cond`` need not copy the list when it does not rebuild."""
+        n = x.shape[0]
+        order, words, bases, lengths = self._near_words(x, strip)
+        rows, last = words.shape[0], words.shape[1] - 1
+        me = jnp.arange(rows)
+        # the first word at or after each one that has a bit left (last: none)
+        ahead = jnp.where(words != 0, jnp.arange(last + 1, dtype=jnp.int32), last)
+        ahead = lax.cummin(ahead, axis=1, reverse=True)
+
+        def column(carry, _):
+            q, word = carry  # (R,) the word being read and its bits left
+            low = word & (~word + jnp.uint32(1))
+            slot = bases[me, q] + (31 - lax.clz(low)).astype(jnp.int32)
+            j = jnp.where(q < last, order[jnp.minimum(slot, n - 1)], n)
+            word = word & (word - jnp.uint32(1))
+            q = jnp.where(word == 0, ahead[me, jnp.minimum(q + 1, last)], q)
+            word = jnp.where(word == 0, words[me, q], word)
+            return (q, word), j.astype(jnp.int32)
+
+        q0 = ahead[:, 0]
+        _, columns = lax.scan(column, (q0, words[me, q0]), None, length=width)
         if old is None:
-            idx0 = jnp.full((n, width), n, jnp.int32)
+            idx = jnp.full((n, width), n, jnp.int32)
         else:  # an elementwise op on the dead list: XLA reuses its buffer
-            idx0 = jnp.minimum(old, 0) + n
-        count0 = jnp.zeros(rows, jnp.int32)
-        idx, count = lax.fori_loop(0, starts.shape[1], one_strip, (idx0, count0))
-        most = jnp.max(count, initial=0)
+            idx = jnp.minimum(old, 0) + n
+        idx = lax.dynamic_update_slice(idx, columns.T, (0, 0))
+        most = jnp.max(jnp.sum(lax.population_count(words), axis=1), initial=0)
+        most = most.astype(jnp.int32)
         longest = jnp.max(lengths, initial=0)
         code = jnp.where(most > width, int(_PEC.NEIGHBOR_LIST_OVERFLOW), 0)
         code |= jnp.where(longest > strip, int(_PEC.CELL_LIST_OVERFLOW), 0)
@@ -184,19 +218,9 @@ class Neighbours:
     def _count(self, x: Array, strip: int):
         """(most neighbours of a row, longest strip) at local positions x,
         without building the list (for ``allocate``)."""
-        n = x.shape[0]
-        rows = n if self.rows is None else self.rows
-        order, starts, lengths = self._candidates(x)
-        x_sorted = x[order]
-
-        def one_strip(s, count):
-            _, near = self._strip_pairs(
-                x, order, x_sorted, starts[:, s], lengths[:, s], strip
-            )
-            return count + jnp.sum(near, axis=1, dtype=jnp.int32)
-
-        count = lax.fori_loop(0, starts.shape[1], one_strip, jnp.zeros(rows, jnp.int32))
-        return jnp.max(count, initial=0), jnp.max(lengths, initial=0)
+        _, words, _, lengths = self._near_words(x, strip)
+        most = jnp.max(jnp.sum(lax.population_count(words), axis=1), initial=0)
+        return most.astype(jnp.int32), jnp.max(lengths, initial=0)
 
     def _make_update(self):
         half2 = (0.5 * self.skin) ** 2

@@ -170,3 +170,62 @@ def test_blocks_and_layout_change_no_derivative():
             scale = float(jnp.max(jnp.abs(a)))
             assert scale > 0.1
             np.testing.assert_allclose(b, a, rtol=0, atol=1e-12 * scale)
+
+
+def _stored_pair_arrays(fn, args, pairs: int) -> list[str]:
+    """Float arrays with a value per pair (>= ``pairs`` elements) that the
+    compiled ``fn`` stores between its loops: results of the instructions
+    of every computation but the fused ones (whose values stay in registers)."""
+    import re
+
+    import jax
+
+    hlo = jax.jit(fn).lower(*args).compile().as_text()
+    stored, inside_fusion = [], False
+    for line in hlo.splitlines():
+        head = re.match(r"^(ENTRY )?%(\S+) ", line)
+        if head:  # a computation starts
+            inside_fusion = head.group(1) is None and "fused" in head.group(2)
+            continue
+        if inside_fusion:
+            continue
+        result = re.match(r"\s*(?:ROOT )?%\S+ = (\([^)]*\)|\S+)", line)
+        if result is None:
+            continue
+        for dims in re.findall(r"f\d\d\[([\d,]+)\]", result.group(1)):
+            if math.prod(int(v) for v in dims.split(",")) >= pairs:
+                stored.append(line.strip()[:120])
+    return stored
+
+
+def test_predictor_and_gradient_passes_store_nothing_per_pair():
+    """The predictor (Laplacian + collision guard) and the pressure gradient
+    each compile to one loop over the pairs: no value per pair is stored
+    between loops. A second comparison of the distance r had XLA split the
+    predictor into six loops with the gathered coordinates stored between,
+    2.2x slower at 2D 90 k (kernels.Pairs); this guards that it stays fused."""
+    from emps_jax import config, fluid
+    from emps_jax.rollout import Simulation
+
+    cfg = config.load("dam_break_2d", ["numerics.l0=0.002", "numerics.dtype=float32"])
+    sim = Simulation.from_config(cfg)
+    pt, p = sim.state.particles, sim.params
+    assert p.nu > 0 and p.collision_distance > 0  # both predictor terms on
+    nbr = sim.neighbours.allocate(pt.x)
+    moving, _ = fluid.row_counts(np.asarray(pt.tag))
+    pairs = moving * nbr.idx.shape[1]
+    v = pt.v + 0.01
+
+    def predictor(x, v, idx, tag):
+        return fluid.predictor_sums(p, x, v, tag, idx, moving, kernels.FUSED, True)
+
+    def gradient(x, idx, tag, pr):
+        ref = p.ref_gradient
+        return kernels.pressure_gradient(
+            x, idx, tag, pr, p.re_gradient, ref, p.l0, moving, kernels.FUSED
+        )
+
+    args = (pt.x, nbr.idx, pt.tag)
+    assert pt.x.dtype == jnp.float32
+    assert _stored_pair_arrays(predictor, (pt.x, v, nbr.idx, pt.tag), pairs) == []
+    assert _stored_pair_arrays(gradient, args + (pt.x[:, 0] * 1e3,), pairs) == []

@@ -68,19 +68,12 @@ def timed_rounds(fns: dict, rounds: int) -> dict:
 
 
 def predictor_pass(p, moving: int, block: int, split: bool = True):
-    """The step's predictor sums alone (Laplacian and collision guard over
-    the first ``moving`` rows): fn(x, v, idx, tag) -> {"lap", "hit"}."""
+    """The step's predictor sums alone (``fluid.predictor_sums``: Laplacian
+    and collision guard over the first ``moving`` rows):
+    fn(x, v, idx, tag) -> {"lap", "hit"}."""
 
     def predictor(x, v, idx, t):
-        def terms(pairs, v_i, v_j):
-            dv = kernels.difference(v_j, v_i)
-            return {
-                "lap": kernels.laplacian_term(pairs, dv, p.re_laplacian),
-                "hit": kernels.collision_term(pairs, dv, p.collision_distance, 0.2),
-            }
-
-        init = {k: jnp.zeros_like(v[:moving]) for k in ("lap", "hit")}
-        return kernels.field_sum(terms, x, v, t, idx, moving, init, p.l0, block, split)
+        return fluid.predictor_sums(p, x, v, t, idx, moving, block, split)
 
     return predictor
 
