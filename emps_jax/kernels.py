@@ -112,9 +112,10 @@ class Pairs(NamedTuple):
     neighbour's tag.
 
     Compare distances as r2 against a squared radius where r itself is not
-    needed: a second comparison on r made XLA split the 2D 90 k predictor
-    pass into six loops with the gathers stored between, 2.2x slower
-    (22-28 ms against 10-11, timed in turns).
+    needed: a second comparison on r made XLA split the predictor pass into
+    six loops with the gathers stored between (2D 90 k, timed in turns: the
+    pass compiled alone 22-28 ms against 10-11, the whole step 23.3 against
+    21.2 ms).
     """
 
     dx: Vector

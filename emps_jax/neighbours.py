@@ -9,7 +9,9 @@ last build. Two builders fill it:
   (cutoff + skin) / 2, x fastest); the cells a particle's neighbours can lie in
   form 5 (2D) or 25 (3D) runs of 5 consecutive cells along x, each a contiguous
   range of the sorted order, so candidates are read straight from the sort
-  without a padded per-cell table. Only the first ``rows`` particles get a row
+  without a padded per-cell table; each row's near candidates are packed
+  into bit masks and the list filled from their set bits, one column at a
+  time (``_build``). Only the first ``rows`` particles get a row
   (the moving ones and the walls; dummy walls need no sums of their own), the
   others an empty one.
 * ``"jax-md"``: jax-md's cell list over every row (the reference; 2-3 times
@@ -151,25 +153,42 @@ class Neighbours:
         """The strips' candidates of each row as bit masks: bit m of word q
         is set if slot m of the word's run of the sorted order (``bases`` +
         m) holds a real pair inside the list's reach. Each strip gives
-        ceil(strip / 32) words; an all-zero word closes the row.
+        ceil(strip / 32) words; an all-zero word closes the row. The 5
+        strips of 2D are packed side by side (the 2D 90 k rebuild 34 ms,
+        54-59 in a loop); the 25 of 3D one at a time in a loop, as fast as
+        side by side there and with 81 MB of temporaries instead of 505.
         Returns order (N,), words (R, W + 1) uint32, bases (R, W + 1),
         lengths (R, S)."""
         order, starts, lengths = self._candidates(x)
         x_sorted = x[order]
-        rows = starts.shape[0]
-        words, bases = [], []
-        for s in range(starts.shape[1]):
+        rows, n_strips = starts.shape
+        per = -(-strip // 32)  # words per strip
+
+        def packed(s):  # (R, per): strip s's words
             _, near = self._strip_pairs(
                 x, order, x_sorted, starts[:, s], lengths[:, s], strip
             )
+            words = []
             for lo in range(0, strip, 32):
                 bits = near[:, lo : lo + 32].astype(jnp.uint32)
                 shifts = jnp.arange(bits.shape[1], dtype=jnp.uint32)
                 words.append(jnp.sum(bits << shifts, axis=1, dtype=jnp.uint32))
-                bases.append(starts[:, s] + lo)
-        words.append(jnp.zeros(rows, jnp.uint32))
-        bases.append(jnp.zeros(rows, jnp.int32))
-        return order, jnp.stack(words, axis=1), jnp.stack(bases, axis=1), lengths
+            return jnp.stack(words, axis=1)
+
+        end = jnp.zeros((rows, 1), jnp.uint32)
+        if x.shape[1] == 2:
+            words = jnp.concatenate([packed(s) for s in range(n_strips)] + [end], 1)
+        else:
+            words = jnp.zeros((rows, n_strips * per + 1), jnp.uint32)
+            words = lax.fori_loop(
+                0,
+                n_strips,
+                lambda s, w: lax.dynamic_update_slice(w, packed(s), (0, s * per)),
+                words,
+            )
+        bases = starts[:, :, None] + 32 * jnp.arange(per, dtype=jnp.int32)
+        bases = jnp.pad(bases.reshape(rows, n_strips * per), ((0, 0), (0, 1)))
+        return order, words, bases, lengths
 
     def _build(self, x: Array, width: int, strip: int, old: Array | None = None):
         """Rebuild from local positions x (N, d): (idx (N, width), error code,

@@ -202,8 +202,8 @@ def test_predictor_and_gradient_passes_store_nothing_per_pair():
     """The predictor (Laplacian + collision guard) and the pressure gradient
     each compile to one loop over the pairs: no value per pair is stored
     between loops. A second comparison of the distance r had XLA split the
-    predictor into six loops with the gathered coordinates stored between,
-    2.2x slower at 2D 90 k (kernels.Pairs); this guards that it stays fused."""
+    predictor into six loops with the gathered coordinates stored between
+    (slower, ``kernels.Pairs``); this guards that it stays one."""
     from emps_jax import config, fluid
     from emps_jax.rollout import Simulation
 

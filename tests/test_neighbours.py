@@ -64,6 +64,8 @@ def test_strips_give_jax_md_pairs_on_their_rows(dim):
     a = strips.allocate(jnp.asarray(x))
     b = ref.allocate(jnp.asarray(x))
     assert not overflowed(a) and a.idx.shape[1] > 10
+    if dim == 2:  # strips longer than one 32-bit mask word (``_near_words``)
+        assert a.cell_list_capacity > 32
     assert pairs_of(a.idx, n, n // 2) == pairs_of(b.idx, n, n // 2)
     assert np.all(np.asarray(a.idx)[n // 2 :] == n)
     shifted = jnp.asarray(x + 0.004)  # a rebuild inside jit gives the same too

@@ -7,9 +7,12 @@ another name and imported beside the working tree's. Both step the same
 scene, built by the working tree (the dam breaks of ``profile.py`` at rest,
 float32): one step with the in-step list check inside a ``lax.scan`` of 10,
 and one forced neighbour rebuild. The table gives the best round and the
-median (best of 3 per round).
+median (best of 3 per round). ``--mid T``: from the state of a run to t = T s
+(stepped first by the working tree) instead of rest, where the flow has
+disordered the particles and the list check rebuilds inside the scan.
 
     python experiments/bench/ab.py b21ddb9 --out experiments/bench/ab.json
+    python experiments/bench/ab.py 355022a --cases 2d_90k --mid 0.09 --out experiments/bench/ab_mid.json
 """
 
 from __future__ import annotations
@@ -78,12 +81,19 @@ def variants(name: str, sim: Simulation, tag: np.ndarray) -> dict:
     }
 
 
-def compare(case_name: str, names: list[str], rounds: int) -> list[dict]:
+def compare(case_name: str, names: list[str], rounds: int, mid: float) -> list[dict]:
     case, res, tank, block_set = CASES[case_name]
     sets = [f"numerics.l0={A / res}", "numerics.dtype=float32", f"scene.tank={tank}"]
+    if mid > 0:  # frames every ~5 ms up to t = mid
+        sets += [
+            f"time.t_end={mid}",
+            f"time.save_dt={mid / max(1, round(mid / 0.005))}",
+        ]
     sim = Simulation.from_config(
         config.load(case, sets + ([block_set] if block_set else []))
     )
+    if mid > 0:
+        sim.run(progress=False)
     tag = np.asarray(sim.state.particles.tag)
     fns = {(n, k): v for n in names for k, v in variants(n, sim, tag).items()}
     ms = timed_rounds(fns, rounds)
@@ -92,6 +102,7 @@ def compare(case_name: str, names: list[str], rounds: int) -> list[dict]:
         rows.append(
             {
                 "case": case_name,
+                "state": f"t = {mid} s" if mid > 0 else "rest",
                 "particles": len(tag),
                 "code": name,
                 "timed": what,
@@ -108,22 +119,23 @@ def main():
     ap.add_argument("rev", help="the earlier commit")
     ap.add_argument("--cases", nargs="+", default=list(CASES))
     ap.add_argument("--rounds", type=int, default=4)
+    ap.add_argument("--mid", type=float, default=0.0, help="time from t = MID s")
     ap.add_argument("--out", default=str(Path(__file__).parent / "ab.json"))
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         names = [unpack(args.rev, Path(tmp)), "emps_jax"]
-        rows = [r for c in args.cases for r in compare(c, names, args.rounds)]
+        rows = [r for c in args.cases for r in compare(c, names, args.rounds, args.mid)]
     out = Path(args.out)
-    out.write_text(json.dumps({"rev": args.rev, "rows": rows}, indent=1))
+    out.write_text(json.dumps({"rev": names[0][5:], "rows": rows}, indent=1))
     lines = [
         f"Commit {names[0][5:]} against the working tree (emps_jax), one process, "
         f"{args.rounds} rounds:",
         "",
-        "| case | particles | timed | code | best ms | median ms |",
-        "|---|---|---|---|---|---|",
+        "| case | state | particles | timed | code | best ms | median ms |",
+        "|---|---|---|---|---|---|---|",
     ]
     lines += [
-        f"| {r['case']} | {r['particles']} | {r['timed']} | {r['code']} "
+        f"| {r['case']} | {r['state']} | {r['particles']} | {r['timed']} | {r['code']} "
         f"| {r['best_ms']} | {r['median_ms']} |"
         for r in sorted(rows, key=lambda r: (r["case"], r["timed"]))
     ]
