@@ -137,17 +137,17 @@ class Neighbours:
         return order, starts, lengths
 
     def _strip_pairs(self, x, order, x_sorted, start, length, strip: int):
-        """The candidates of one strip for each row: j (R, strip) particle
-        indices and near (R, strip), true for a real pair inside the list's
-        reach. start, length: (R,) the strip's range in the sorted order;
-        x_sorted = x[order], read in runs rather than scattered."""
+        """The candidates of one strip for each row: near (R, strip), true
+        where slot m (particle order[start + m]) is a real pair inside the
+        list's reach. start, length: (R,) the strip's range in the sorted
+        order; x_sorted = x[order], read in runs rather than scattered."""
         n, rows = x.shape[0], start.shape[0]
         slots = jnp.arange(strip, dtype=jnp.int32)
         k = jnp.minimum(start[:, None] + slots, n - 1)
         j = order[k]
         dx = x_sorted[k] - x[:rows, None, :]
         near = (slots < length[:, None]) & (j != jnp.arange(rows)[:, None])
-        return j, near & (jnp.sum(dx * dx, axis=-1) < (self.cutoff + self.skin) ** 2)
+        return near & (jnp.sum(dx * dx, axis=-1) < (self.cutoff + self.skin) ** 2)
 
     def _near_words(self, x: Array, strip: int):
         """The strips' candidates of each row as bit masks: bit m of word q
@@ -156,7 +156,7 @@ class Neighbours:
         ceil(strip / 32) words; an all-zero word closes the row. The 5
         strips of 2D are packed side by side (the 2D 90 k rebuild 34 ms,
         54-59 in a loop); the 25 of 3D one at a time in a loop, as fast as
-        side by side there and with 81 MB of temporaries instead of 505.
+        side by side there and with 70 MB of temporaries instead of 505.
         Returns order (N,), words (R, W + 1) uint32, bases (R, W + 1),
         lengths (R, S)."""
         order, starts, lengths = self._candidates(x)
@@ -165,7 +165,7 @@ class Neighbours:
         per = -(-strip // 32)  # words per strip
 
         def packed(s):  # (R, per): strip s's words
-            _, near = self._strip_pairs(
+            near = self._strip_pairs(
                 x, order, x_sorted, starts[:, s], lengths[:, s], strip
             )
             words = []
@@ -198,8 +198,8 @@ class Neighbours:
         the list filled one column at a time, each column taking every row's
         lowest set bit (count trailing zeros) and clearing it: the same list,
         in the same order, as compacting the masks with a running count and
-        a scatter, in 38 ms instead of 87-92 at 2D 90 k on this CPU (the
-        scatter cost 7 ns an element). ``old`` (N, width): the list being
+        a scatter, in 34 ms instead of 74-79 at 2D 90 k on this CPU (the
+        scatter cost 7 ns an element; ``experiments/bench/ab.md``). ``old`` (N, width): the list being
         replaced; the new one is written into its buffer, so that the in-step
         ``lax.cond`` need not copy the list when it does not rebuild."""
         n = x.shape[0]
@@ -227,8 +227,7 @@ class Neighbours:
         else:  # an elementwise op on the dead list: XLA reuses its buffer
             idx = jnp.minimum(old, 0) + n
         idx = lax.dynamic_update_slice(idx, columns.T, (0, 0))
-        most = jnp.max(jnp.sum(lax.population_count(words), axis=1), initial=0)
-        most = most.astype(jnp.int32)
+        most = _most(words)
         longest = jnp.max(lengths, initial=0)
         code = jnp.where(most > width, int(_PEC.NEIGHBOR_LIST_OVERFLOW), 0)
         code |= jnp.where(longest > strip, int(_PEC.CELL_LIST_OVERFLOW), 0)
@@ -238,8 +237,7 @@ class Neighbours:
         """(most neighbours of a row, longest strip) at local positions x,
         without building the list (for ``allocate``)."""
         _, words, _, lengths = self._near_words(x, strip)
-        most = jnp.max(jnp.sum(lax.population_count(words), axis=1), initial=0)
-        return most.astype(jnp.int32), jnp.max(lengths, initial=0)
+        return _most(words), jnp.max(lengths, initial=0)
 
     def _make_update(self):
         half2 = (0.5 * self.skin) ** 2
@@ -297,6 +295,13 @@ class Neighbours:
             far = jnp.full_like(nbr.reference_position, jnp.inf)
             return nbr.set(reference_position=far).update(self._local(x))
         return self._update_fn.rebuild(self._local(x), nbr)
+
+
+def _most(words: Array) -> Array:
+    """Most neighbours of a row: the largest count of set bits in a row of
+    the (R, W) mask words, () int32."""
+    counts = jnp.sum(lax.population_count(words), axis=1)
+    return jnp.max(counts, initial=0).astype(jnp.int32)
 
 
 def builder_for(choice: str, n_particles: int) -> str:

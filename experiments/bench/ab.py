@@ -9,7 +9,8 @@ float32): one step with the in-step list check inside a ``lax.scan`` of 10,
 and one forced neighbour rebuild. The table gives the best round and the
 median (best of 3 per round). ``--mid T``: from the state of a run to t = T s
 (stepped first by the working tree) instead of rest, where the flow has
-disordered the particles and the list check rebuilds inside the scan.
+disordered the particles (the list is allocated at that state, so the scan
+of 10 rebuilds only if a particle moves half the skin within it).
 
     python experiments/bench/ab.py b21ddb9 --out experiments/bench/ab.json
     python experiments/bench/ab.py 355022a --cases 2d_90k --mid 0.09 --out experiments/bench/ab_mid.json
