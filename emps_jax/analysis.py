@@ -1,4 +1,5 @@
-"""Measurements on saved frames (NumPy, host side): surge front, pressures."""
+"""Measurements on saved frames (NumPy, host side): surge front, pressures;
+the published data of the repository's ``data/`` folder."""
 
 from __future__ import annotations
 
@@ -49,8 +50,29 @@ def rms_with_shift(
     return rms(0.0), values[k], float(shifts[k])
 
 
+DATA_DIR = Path(__file__).resolve().parents[1] / "data"
+
+
+def data_path(name: str) -> Path:
+    """Path of the file ``name`` of the repository's ``data/`` folder (the
+    published measurements the validation compares against; ``data/README.md``
+    describes them). Raises FileNotFoundError naming the path if absent."""
+    path = DATA_DIR / name
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"validation data file {path} not found (expected in {DATA_DIR})"
+        )
+    return path
+
+
+def load_dataset(name: str) -> dict[str, np.ndarray]:
+    """The columns of the data file ``name`` of ``data/`` (``load_csv``)."""
+    return load_csv(data_path(name))
+
+
 def load_csv(path) -> dict[str, np.ndarray]:
-    """A data file of ``shared/data``: '#' header lines, then named columns."""
+    """A data file like those of ``data/``: '#' header lines, then a line of
+    comma-separated column names, then rows of numbers. {name: (rows,)}."""
     lines = [
         ln
         for ln in Path(path).read_text().splitlines()

@@ -16,13 +16,15 @@ r_e + skin when the headroom allows it (then they are nobody's neighbours,
 not even each other's; at a closer spacing, down to l0, they only meet each
 other, and add to the cell list no more than fluid of the same density).
 
-Same numbers for every member. ``vmap`` needs one static ``FluidParams``:
-every member is built with ``physics.u_max`` fixed to that of the tallest
-(2 sqrt(g H), H its tallest water column, unless the case sets ``u_max``), so
-c (10), dt and the runaway speed are the same in all; a separate run with
-the same ``u_max`` is the reference that a member reproduces.
+Own numbers for every member. The members' ``Params`` are stacked beside
+their states: each keeps its own c (10) from its own u_max (2 sqrt(g H), H
+its tallest water column, unless the case sets ``u_max``) and runaway
+speed; all take one dt, the smallest of their stable steps
+(``shared_step``). A separate run of the member's own simulation (built
+with that dt) is the reference that a member reproduces.
 
-Stepping. ``fluid.make_step(..., update_list=False)``: the step never
+Stepping, by the engine (``rollout.make_chunk(batched=True)``,
+``rollout.drive``). ``fluid.make_step(..., update_list=False)``: the step never
 rebuilds the neighbour list (under ``vmap`` jax-md's conditional rebuild
 would become a rebuild in every step); the list is rebuilt for all members
 together either every ``rebuild_every`` steps (``rebuild="every"``: the
@@ -62,31 +64,31 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from . import fluid
 from .config import Config
 from .neighbours import NeighborList, Neighbours
+from .params import Params, Static
 from .state import Error, State, Tag
 
 
-def member_config(cfg: Config, h0: float, u_max: float, capacity: float) -> Config:
-    """``cfg`` with reservoir height ``h0`` m, ``physics.u_max`` m/s and the
-    bearing capacity ``capacity`` (deck weights; inf: never fails)."""
-    b = dataclasses.replace(cfg.bridge, reservoir_height=float(h0))
-    b = dataclasses.replace(b, bearing_capacity=float(capacity))
-    ph = dataclasses.replace(cfg.physics, u_max=float(u_max))
-    return dataclasses.replace(cfg, bridge=b, physics=ph)
+def member_config(cfg: Config, h0: float, capacity: float) -> Config:
+    """``cfg`` with reservoir height ``h0`` m and the bearing capacity
+    ``capacity`` (deck weights; inf: never fails)."""
+    b = dataclasses.replace(
+        cfg.bridge, reservoir_height=float(h0), bearing_capacity=float(capacity)
+    )
+    return dataclasses.replace(cfg, bridge=b)
 
 
-def shared_u_max(cfg: Config, heights) -> float:
-    """The u_max that every member uses, m/s: ``physics.u_max`` where the case
-    sets it, else 2 sqrt(g H) with H the tallest water column of the batch."""
-    if cfg.physics.u_max > 0:
-        return float(cfg.physics.u_max)
-    h = max(max(float(v) for v in heights), cfg.bridge.still_water)
-    return 2.0 * math.sqrt(cfg.physics.g * h)
+def shared_step(cfgs) -> float:
+    """The time step every member takes, s: the smallest of the members' own
+    (``build.timing``: c (10) of each member from its own u_max), so that
+    one dt is stable for all."""
+    from .build import build
+
+    return min(build(c).timing.dt for c in cfgs)
 
 
 def padding_positions(
@@ -133,9 +135,10 @@ def padding_positions(
 
 def pad_state(state: State, n_fluid: int, x_pad: np.ndarray) -> State:
     """``state`` with len(x_pad) INACTIVE rows at ``x_pad`` (P, d) m inserted
-    after its first ``n_fluid`` rows (at rest, n = p = 0); the body members'
-    row indices shifted past them."""
-    pt, mem = state.particles, state.members
+    after its first ``n_fluid`` rows (at rest, n = p = 0), so that the rows
+    after them (bodies, walls, dummies) sit where the tallest member has
+    them."""
+    pt = state.particles
     n_pad = len(x_pad)
     if n_pad == 0:
         return state
@@ -148,20 +151,14 @@ def pad_state(state: State, n_fluid: int, x_pad: np.ndarray) -> State:
         fill = jnp.broadcast_to(jnp.asarray(fill, a.dtype), (n_pad, *a.shape[1:]))
         return jnp.concatenate([a[:n_fluid], fill, a[n_fluid:]])
 
-    particles = dataclasses.replace(
-        pt,
+    particles = pt.replace(
         x=insert(pt.x, jnp.asarray(x_pad, f)),
         v=insert(pt.v, 0.0),
         p=insert(pt.p, 0.0),
         n=insert(pt.n, 0.0),
         tag=insert(pt.tag, int(Tag.INACTIVE)),
     )
-    index = jnp.where(mem.index >= n_fluid, mem.index + n_pad, mem.index)
-    return dataclasses.replace(
-        state,
-        particles=particles,
-        members=dataclasses.replace(mem, index=index.astype(mem.index.dtype)),
-    )
+    return state.replace(particles=particles)
 
 
 def stack(trees) -> object:
@@ -195,63 +192,6 @@ def shard(tree, mesh: Mesh | None):
         return tree
     spec = NamedSharding(mesh, PartitionSpec("batch"))
     return jax.device_put(tree, spec)
-
-
-def make_chunk(
-    params: fluid.FluidParams,
-    neighbours: Neighbours,
-    tag: np.ndarray,
-    body: int,
-    rebuild: str = "any",
-    rebuild_every: int = 8,
-    trigger: float = 0.6,
-):
-    """Jitted ``chunk(states, nbrs, n_steps)`` of a batch (static n_steps).
-
-    states, nbrs: batched (leading axis B) ``State`` and ``NeighborList``.
-    Returns (states, nbrs, trace) with trace["force"], trace["load"]: (T, B, 3)
-    the deck's (body ``body``) per-step F of (13) and the bearings' filtered
-    load, N (per metre in 2D), and trace["rebuilt"]: (T,) bool, the list was
-    rebuilt before that step. The list is rebuilt at the chunk's start and,
-    with ``rebuild="every"``, every ``rebuild_every`` steps (the chunk is
-    ``vmap`` of one member's rebuild + scan), or with ``rebuild="any"`` when
-    the largest displacement of an active particle in any member exceeds
-    ``trigger`` * skin / 2."""
-    if rebuild not in ("any", "every"):
-        raise ValueError(f"rebuild must be any or every, got {rebuild!r}")
-    step = fluid.make_step(params, neighbours, tag=tag, update_list=False)
-    limit2 = (trigger * 0.5 * neighbours.skin) ** 2
-
-    def member_moved(x, tags, nbr):
-        return jnp.max(jnp.where(tags != Tag.INACTIVE, neighbours.moved2(x, nbr), 0.0))
-
-    vrebuild = jax.vmap(neighbours.rebuild)
-    vstep = jax.vmap(step)
-    vmoved = jax.vmap(member_moved)
-
-    def record(s: State, rebuilt):
-        return {
-            "force": s.force[:, body],
-            "load": s.bearings.load[:, body],
-            "rebuilt": rebuilt,
-        }
-
-    def one_step(carry, k):
-        s, nbr = carry
-        if rebuild == "every":
-            need = k % rebuild_every == 0
-        else:
-            moved = vmoved(s.particles.x, s.particles.tag, nbr)
-            need = (k == 0) | jnp.any(moved > limit2)
-        nbr = lax.cond(need, vrebuild, lambda x, n: n, s.particles.x, nbr)
-        s, nbr = vstep(s, nbr)
-        return (s, nbr), record(s, need)
-
-    def chunk(states: State, nbrs: NeighborList, n_steps: int):
-        (states, nbrs), trace = lax.scan(one_step, (states, nbrs), jnp.arange(n_steps))
-        return states, nbrs, trace
-
-    return jax.jit(chunk, static_argnums=2)
 
 
 @dataclasses.dataclass
@@ -289,23 +229,27 @@ class WaveBatch:
 
     cfg: the case.  heights: (B,) h0, m.  sims: the members' own simulations
     (unpadded; ``sims[b].state`` is the reference start of member b).
-    states: the batched padded ``State``.  params, neighbours: shared.
-    tag: (N,) the tallest member's tags (static row counts).  body: the deck.
-    n_pad: (B,) INACTIVE rows of each member.  pad_spacing: m.
-    capacity: of the bearings, deck weights.  mesh: of the batch axis or None.
+    params, states: the batched ``Params`` (each member its own c, runaway
+    speed and deck) and padded ``State``.  static, neighbours: shared.
+    tag: (N,) the tallest member's tags.  body: the deck.  n_pad: (B,)
+    INACTIVE rows of each member.  pad_spacing: m.  capacity: of the
+    bearings, deck weights.  dt: the shared step, s.  mesh: of the batch
+    axis or None.
     """
 
     cfg: Config
     heights: np.ndarray
     sims: list
+    params: Params
     states: State
-    params: fluid.FluidParams
+    static: Static
     neighbours: Neighbours
     tag: np.ndarray
     body: int
     n_pad: np.ndarray
     pad_spacing: float
     capacity: float
+    dt: float
     mesh: Mesh | None = None
     extra_capacity: int = 8
     nbr: NeighborList | None = None
@@ -330,25 +274,19 @@ class WaveBatch:
         if not cfg.bridge.enabled:
             raise ValueError("a wave batch needs a [bridge] with enabled = true")
         heights = np.asarray(heights, float)
-        u_max = shared_u_max(cfg, heights)
-        sims = [
-            Simulation.from_config(member_config(cfg, h, u_max, capacity))
-            for h in heights
-        ]
+        cfgs = [member_config(cfg, h, capacity) for h in heights]
+        dt = shared_step(cfgs)
+        sims = [Simulation.from_config(c, dt=dt) for c in cfgs]
         for s in sims:
+            s.extra_capacity = extra_capacity
             if settle and s.cfg.time.settle > 0:
-                s.nbr = s.neighbours.allocate(s.state.particles.x, extra_capacity)
                 s.settle()
-        p0 = sims[0].params
-        for s in sims[1:]:
-            if s.params != p0 or s.neighbours.skin != sims[0].neighbours.skin:
-                raise ValueError("members differ in their static numbers")
         n_fluid = np.asarray(
             [int(np.sum(np.asarray(s.particles.tag) == Tag.FLUID)) for s in sims]
         )
         tall = int(np.argmax(n_fluid))
         n_pad = n_fluid[tall] - n_fluid
-        nb = sims[0].neighbours
+        nb = sims[tall].neighbours
         x_pad, spacing = padding_positions(
             int(n_pad.max()),
             sims[0].particles.domain_lo,
@@ -373,25 +311,27 @@ class WaveBatch:
         tag = np.asarray(ref.particles.tag)
         # rows of the padded layout (the tallest member's; the others' padding
         # sits inside its fluid rows)
-        nb = dataclasses.replace(nb, rows=fluid.row_counts(tag)[1])
+        static = dataclasses.replace(sims[tall].static, rows=fluid.row_counts(tag))
+        nb = dataclasses.replace(nb, rows=static.rows[1])
         mesh = mesh_for(len(heights), devices)
-        body = int(ref.bodies.x.shape[0]) - 1
         out = cls(
             cfg=cfg,
             heights=heights,
             sims=sims,
+            params=shard(stack([s.params for s in sims]), mesh),
             states=shard(stack(states), mesh),
-            params=p0,
+            static=static,
             neighbours=nb,
             tag=tag,
-            body=body,
+            body=static.n_bodies - 1,
             n_pad=n_pad,
             pad_spacing=spacing,
             capacity=float(capacity),
+            dt=dt,
             mesh=mesh,
             extra_capacity=extra_capacity,
         )
-        out.allocate()
+        out.nbr = out.allocate(out.states, extra_capacity)
         return out
 
     @property
@@ -402,31 +342,40 @@ class WaveBatch:
     def n_particles(self) -> int:
         return int(self.tag.shape[0])
 
-    def allocate(self) -> None:
-        """Allocate the batch's list: on the member that needs the widest
-        rows, with ``extra_capacity`` more, repeated over the batch."""
-        widths = []
-        for b in range(self.size):
-            x = self.states.particles.x[b]
-            widths.append(int(self.neighbours.allocate(x).idx.shape[1]))
+    def allocate(self, states: State, extra: int) -> NeighborList:
+        """The batch's list: allocated on the member that needs the widest
+        rows, with ``extra`` more, repeated over the batch."""
+        widths = [
+            int(self.neighbours.allocate(states.particles.x[b]).idx.shape[1])
+            for b in range(self.size)
+        ]
         dense = int(np.argmax(widths))
-        nbr = self.neighbours.allocate(
-            self.states.particles.x[dense], self.extra_capacity
-        )
-        self.nbr = shard(broadcast(nbr, self.size), self.mesh)
+        nbr = self.neighbours.allocate(states.particles.x[dense], extra)
+        return shard(broadcast(nbr, self.size), self.mesh)
 
-    def chunk_fn(self, rebuild: str = "any", rebuild_every: int = 8, trigger=0.6):
-        key = (rebuild, rebuild_every, trigger)
+    def chunk_fn(self, chunk_steps: int, rebuild: str, rebuild_every: int, trigger):
+        """The jitted batched chunk of the engine (``rollout.make_chunk``)."""
+        from .rollout import make_chunk
+
+        key = (chunk_steps, rebuild, rebuild_every, trigger)
         cache = self.__dict__.setdefault("_chunks", {})
         if key not in cache:
-            cache[key] = make_chunk(
-                self.params,
-                self.neighbours,
-                self.tag,
-                self.body,
-                rebuild,
-                rebuild_every,
-                trigger,
+            k = self.body
+            every = rebuild == "every"
+            cache[key] = jax.jit(
+                make_chunk(
+                    fluid.make_step(self.static, self.neighbours, update_list=False),
+                    self.neighbours,
+                    chunk_steps // rebuild_every if every else chunk_steps,
+                    rebuild_every if every else 1,
+                    record_step=lambda s: {
+                        "force": s.force[:, k],
+                        "load": s.bearings.load[:, k],
+                    },
+                    rebuild="frame" if every else "moved",
+                    trigger=trigger,
+                    batched=True,
+                )
             )
         return cache[key]
 
@@ -441,64 +390,77 @@ class WaveBatch:
     ) -> BatchResult:
         """Advance every member ``n_steps`` steps from ``self.states`` (which
         it then holds), in chunks of ``chunk_steps`` (the last one shorter),
-        checking after each chunk each member's list overflow (then the
-        chunk is re-run with a wider list) and error flags (then a
-        RuntimeError names the members, unless ``stop_on_error`` is False)."""
+        by the engine's host driver (``rollout.drive``): a chunk whose list
+        overflowed in any member is re-run with a wider list; error flags
+        raise a ``SimulationError`` naming the members, unless
+        ``stop_on_error`` is False. rebuild: "any" (rebuild when a particle
+        of any member moved ``trigger`` * skin / 2) or "every"
+        (``rebuild_every`` steps; n_steps and chunk_steps multiples of it)."""
+        from .rollout import drive
+
+        if rebuild not in ("any", "every"):
+            raise ValueError(f"rebuild must be any or every, got {rebuild!r}")
+        per = rebuild_every if rebuild == "every" else 1
+        if n_steps % per or chunk_steps % per:
+            raise ValueError(
+                f"n_steps = {n_steps} and chunk_steps = {chunk_steps} must be "
+                f"multiples of rebuild_every = {rebuild_every}"
+            )
+        chunk = self.chunk_fn(chunk_steps, rebuild, per, trigger)
         t0 = time.perf_counter()
-        compile_s = 0.0
+        tc = time.perf_counter()
+        chunk.lower(self.params, self.states, self.nbr, chunk_steps // per).compile()
+        compile_s = time.perf_counter() - tc
         traces = []
-        done, rebuilds = 0, 0
-        while done < n_steps:
-            length = min(chunk_steps, n_steps - done)
-            chunk = self.chunk_fn(rebuild, rebuild_every, trigger)
-            for tries in range(7):
-                if not traces and tries == 0:
-                    tc = time.perf_counter()
-                    chunk.lower(self.states, self.nbr, length).compile()
-                    compile_s = time.perf_counter() - tc
-                states, nbr, trace = chunk(self.states, self.nbr, length)
-                over = np.asarray(nbr.did_buffer_overflow)
-                if not over.any():
-                    break
-                self.extra_capacity += max(4, int(self.nbr.idx.shape[-1]) // 4)
-                self.reallocations += 1
-                self.allocate()
-            else:
-                raise RuntimeError(
-                    f"members {np.nonzero(over)[0].tolist()} kept overflowing the neighbour list"
-                )
-            err = np.asarray(states.error)
-            if stop_on_error and err.any():
-                bad = np.nonzero(err)[0]
-                flags = [repr(Error(int(err[b]))) for b in bad]
-                raise RuntimeError(
-                    f"members {bad.tolist()} (h0 = {self.heights[bad].tolist()} m) raised "
-                    f"{flags} by step {done + length}"
-                )
-            self.states, self.nbr = states, nbr
-            traces.append(jax.device_get(trace))
-            rebuilds += int(np.sum(traces[-1]["rebuilt"]))
-            done += length
+
+        def explain(out, k):
+            err = np.asarray(out["error"][k])
+            bad = np.nonzero(err)[0]
+            flags = [repr(Error(int(err[b]))) for b in bad]
+            return (
+                f"members {bad.tolist()} (h0 = {self.heights[bad].tolist()} m) raised "
+                f"{flags} by step {int(np.max(self.states.step)) + (k + 1) * per}"
+            )
+
+        start_rebuilds = int(np.max(np.asarray(self.states.rebuilds)))
+        states, self.nbr, stats, self.extra_capacity = drive(
+            chunk,
+            self.params,
+            self.states,
+            self.nbr,
+            n_steps // per,
+            chunk_steps // per,
+            self.allocate,
+            on_output=lambda o: traces.append(o["steps"]),
+            explain=explain,
+            extra_capacity=self.extra_capacity,
+            stop_on_error=stop_on_error,
+        )
+        self.states = states
+        self.reallocations += stats.reallocations
         wall = time.perf_counter() - t0
-        force = np.concatenate([t["force"] for t in traces]).swapaxes(0, 1)
-        load = np.concatenate([t["load"] for t in traces]).swapaxes(0, 1)
+
+        def series(key):  # (frames, per, B, 3) chunks -> (B, T, 3)
+            a = np.concatenate([t[key] for t in traces])
+            return a.reshape(-1, *a.shape[2:]).swapaxes(0, 1)
+
         s = jax.device_get(self.states)
         k = self.body
         failed = np.asarray(s.bearings.failed_step[:, k])
         return BatchResult(
             heights=self.heights,
-            force=force,
-            load=load,
+            force=series("force"),
+            load=series("load"),
             peak_uplift=np.asarray(s.bearings.peak_uplift[:, k]),
             peak_horizontal=np.asarray(s.bearings.peak_horizontal[:, k]),
             held=np.asarray(s.bearings.held[:, k]),
-            failed_time=np.where(failed >= 0, failed * self.params.dt, np.nan),
-            weight=np.asarray(s.bodies.mass[:, k]) * self.cfg.physics.g,
+            failed_time=np.where(failed >= 0, failed * self.dt, np.nan),
+            weight=np.asarray(self.params.bodies.mass[:, k]) * self.cfg.physics.g,
             error=np.asarray(s.error),
             wall_s=wall,
             compile_s=compile_s,
-            rebuilds=rebuilds,
-            steps=done,
+            rebuilds=int(np.max(s.rebuilds)) - start_rebuilds,
+            steps=n_steps,
             reallocations=self.reallocations,
         )
 
@@ -510,37 +472,45 @@ class WaveBatch:
 
 
 def separate_run(sim, n_steps: int, chunk_steps: int = 200) -> dict:
-    """The reference for one member: the ordinary solver (``fluid.make_step``
-    with its in-step list updates, one jitted ``lax.scan`` per chunk) from
-    ``sim.state`` for ``n_steps``. Returns x (N, d) m, peak_uplift N, load
-    (T, 3) N, wall_s s (its own compilation included), compile_s, error
-    flags, x_at {step: (N, d) positions after each chunk}."""
+    """The reference for one member: the ordinary solver (the step with its
+    in-step list updates) by the engine (``rollout.make_chunk`` with the
+    list's own updates only, ``rollout.drive``) from ``sim.state`` for
+    ``n_steps``. Returns x (N, d) m, peak_uplift N, load (T, 3) N, wall_s s
+    (its own compilation included), compile_s, error flags, x_at {step:
+    (N, d) positions after each chunk}, state."""
+    from .rollout import drive, make_chunk
+
     t0 = time.perf_counter()
-    step = fluid.make_step(sim.params, sim.neighbours, sim.particles.tag)
-    body = int(sim.state.bodies.x.shape[0]) - 1
-    nbr = sim.neighbours.allocate(sim.state.particles.x, 8)
-
-    def one(carry, _):
-        s, n = step(*carry)
-        return (s, n), s.bearings.load[body]
-
-    @jax.jit
-    def chunk(state, nbr, length_marker):
-        return lax.scan(one, (state, nbr), None, length=length_marker.shape[0])
-
-    state, loads, done, x_at, compile_s = sim.state, [], 0, {}, 0.0
+    body = sim.static.n_bodies - 1
+    chunk = jax.jit(
+        make_chunk(
+            fluid.make_step(sim.static, sim.neighbours),
+            sim.neighbours,
+            chunk_steps,
+            1,
+            record_step=lambda s: s.bearings.load[body],
+            rebuild="none",
+        )
+    )
+    nbr = sim.allocate(sim.state, 8)
+    tc = time.perf_counter()
+    chunk.lower(sim.params, sim.state, nbr, chunk_steps).compile()
+    compile_s = time.perf_counter() - tc
+    state, loads, done, x_at, extra = sim.state, [], 0, {}, 8
     while done < n_steps:
         length = min(chunk_steps, n_steps - done)
-        if done == 0:
-            tc = time.perf_counter()
-            chunk.lower(state, nbr, jnp.zeros(length)).compile()
-            compile_s = time.perf_counter() - tc
-        (new, new_nbr), load = chunk(state, nbr, jnp.zeros(length))
-        if bool(new_nbr.did_buffer_overflow):
-            nbr = sim.neighbours.allocate(state.particles.x, 8 + nbr.idx.shape[1] // 2)
-            continue
-        state, nbr = new, new_nbr
-        loads.append(np.asarray(load))
+        state, nbr, _, extra = drive(
+            chunk,
+            sim.params,
+            state,
+            nbr,
+            length,
+            chunk_steps,
+            sim.allocate,
+            on_output=lambda o: loads.append(o["steps"].reshape(-1, 3)),
+            extra_capacity=extra,
+            stop_on_error=False,
+        )
         done += length
         x_at[done] = np.asarray(state.particles.x)
     return {

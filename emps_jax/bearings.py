@@ -30,48 +30,66 @@ from jax import Array
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
-class Bearings:
-    """Bearings of B bodies (a free body has ``held`` False from the start).
+class BearingParams:
+    """The bearings of B bodies (constant in a run; a ``Params`` leaf).
 
     capacity: (B,) F_d, N (inf: never fails in uplift).
     shear_capacity: (B,) N (inf: never fails in shear).
+    alpha: () the load filter's weight of the newest F per step,
+    ``filter_weight`` (1: no filter).
+    """
+
+    capacity: Array
+    shear_capacity: Array
+    alpha: Array
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Bearings:
+    """The evolving state of B bodies' bearings (a free body has ``held``
+    False from the start).
+
     held: (B,) bool, still on its bearings.
     failed_step: (B,) int32, the step at which (16) first held (-1: not yet).
     peak_uplift: (B,) N, the largest F_v while held (-inf before any step).
     peak_horizontal: (B,) N, the largest |F_h| while held.
     load: (B, 3) N, the filtered F that (16) compares.
-    alpha: () the filter's weight of the newest F (1: no filter).
     """
 
-    capacity: Array
-    shear_capacity: Array
     held: Array
     failed_step: Array
     peak_uplift: Array
     peak_horizontal: Array
     load: Array
-    alpha: Array
 
     @classmethod
-    def create(
-        cls, capacity, shear_capacity, held, dtype=jnp.float64, load=None, alpha=1.0
-    ) -> Bearings:
-        """``load``: (B, 3) the filter's starting value (default zero; the
-        self-weight is the natural start for a deck at rest)."""
-        capacity = jnp.asarray(capacity, dtype)
-        nb = capacity.shape[0]
+    def create(cls, held, dtype=jnp.float64, load=None) -> Bearings:
+        """Bearings at the start of a run. ``load``: (B, 3) the filter's
+        starting value (default zero; the self-weight is the natural start
+        for a deck at rest)."""
+        held = jnp.asarray(held, bool)
+        nb = held.shape[0]
         return cls(
-            load=jnp.zeros((nb, 3), dtype)
-            if load is None
-            else jnp.asarray(load, dtype),
-            alpha=jnp.asarray(alpha, dtype),
-            capacity=capacity,
-            shear_capacity=jnp.asarray(shear_capacity, dtype),
-            held=jnp.asarray(held, bool),
+            held=held,
             failed_step=jnp.full((nb,), -1, jnp.int32),
             peak_uplift=jnp.full((nb,), -jnp.inf, dtype),
             peak_horizontal=jnp.zeros((nb,), dtype),
+            load=jnp.zeros((nb, 3), dtype)
+            if load is None
+            else jnp.asarray(load, dtype),
         )
+
+
+def filter_weight(dt, filter_time):
+    """alpha = dt / (filter_time + dt): the exponential filter's weight of
+    the newest load per step (filter_time 0: 1, the raw load)."""
+    return dt / (filter_time + dt)
+
+
+def low_pass(load, force, alpha):
+    """One step of the load filter: load + alpha (F - load)."""
+    return load + alpha * (force - load)
 
 
 def vertical_and_horizontal(force: Array, dim: int) -> tuple[Array, Array]:
@@ -82,13 +100,15 @@ def vertical_and_horizontal(force: Array, dim: int) -> tuple[Array, Array]:
     return fv, fh
 
 
-def update(b: Bearings, force: Array, step: Array, dim: int) -> Bearings:
+def update(
+    b: Bearings, prm: BearingParams, force: Array, step: Array, dim: int
+) -> Bearings:
     """Apply (16) to the loads ``force`` (B, 3) of step ``step`` -> step + 1,
     filtered: a held body whose F_v > F_d (or |F_h| > shear capacity) fails
     now and moves from this step on; the peaks count the loads while held."""
-    load = b.load + b.alpha * (force - b.load)
+    load = low_pass(b.load, force, prm.alpha)
     fv, fh = vertical_and_horizontal(load, dim)
-    breaks = b.held & ((fv > b.capacity) | (fh > b.shear_capacity))
+    breaks = b.held & ((fv > prm.capacity) | (fh > prm.shear_capacity))
     return dataclasses.replace(
         b,
         load=load,
@@ -101,7 +121,7 @@ def update(b: Bearings, force: Array, step: Array, dim: int) -> Bearings:
     )
 
 
-def summary(b: Bearings, dt: float, weight) -> list[str]:
+def summary(b: Bearings, prm: BearingParams, dt: float, weight) -> list[str]:
     """One line per body that stands on bearings: peak uplift F_v and peak
     horizontal force while held (also in superstructure weights), and
     whether and when (16) broke the bearings. ``weight``: (B,) M g, N."""
@@ -119,6 +139,6 @@ def summary(b: Bearings, dt: float, weight) -> list[str]:
         )
         lines.append(
             f"body {k}: peak uplift F_v = {up:.4g} N ({up / w:+.3f} W), peak horizontal "
-            f"{side:.4g} N ({side / w:.3f} W), capacity F_d = {float(b.capacity[k]):.4g} N: {state}"
+            f"{side:.4g} N ({side / w:.3f} W), capacity F_d = {float(prm.capacity[k]):.4g} N: {state}"
         )
     return lines

@@ -25,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from .config import Block, Bridge, Config, ConfigError
+from .config import Block, Bridge, Config, ConfigError, validate_scene
 
 FULL_SCALE = {
     "deck_width": 9.0,
@@ -60,7 +60,7 @@ def froude_scaled(full: dict, scale: float) -> dict:
 LAB_SCALE = froude_scaled(FULL_SCALE, 50.0)
 
 
-def _face(z: float, l0: float) -> float:
+def face(z: float, l0: float) -> float:
     """The lattice face (a multiple of l0) nearest to z."""
     return round(z / l0) * l0
 
@@ -81,7 +81,7 @@ def _layers(thickness: float, l0: float) -> int:
 
 def soffit(b: Bridge, l0: float) -> float:
     """Height of the girders' underside above the bed, m, on a lattice face."""
-    return _face(b.still_water + b.clearance, l0)
+    return face(b.still_water + b.clearance, l0)
 
 
 def girder_centres(b: Bridge) -> list[float]:
@@ -100,8 +100,8 @@ def deck_span(cfg: Config) -> tuple[float, float]:
     b, l0 = cfg.bridge, cfg.numerics.l0
     width = cfg.scene.tank[1]
     length = b.spans * b.span_length
-    y0 = _face(0.5 * (width - length), l0)
-    return max(y0, l0), min(y0 + _face(length, l0), width - l0)
+    y0 = face(0.5 * (width - length), l0)
+    return max(y0, l0), min(y0 + face(length, l0), width - l0)
 
 
 def _box(lo: list[float], hi: list[float], density: float = 0.0) -> Block:
@@ -112,7 +112,7 @@ def superstructure(cfg: Config) -> list[Block]:
     """The slab and girders as boxes (their union is one rigid body)."""
     b, l0, dim = cfg.bridge, cfg.numerics.l0, cfg.scene.dim
     z_s = soffit(b, l0)
-    z_slab = z_s + _face(b.girder_depth, l0)
+    z_slab = z_s + face(b.girder_depth, l0)
     z_top = z_slab + _layers(b.slab_thickness, l0) * l0
     across = [deck_span(cfg)] if dim == 3 else []
 
@@ -121,7 +121,7 @@ def superstructure(cfg: Config) -> list[Block]:
         hi = [x1] + [c for _, c in across] + [z1]
         return _box(lo, hi)
 
-    x0, x1 = _face(b.x, l0), _face(b.x + b.deck_width, l0)
+    x0, x1 = face(b.x, l0), face(b.x + b.deck_width, l0)
     boxes = [box(x0, x1, z_slab, z_top)]
     web = b.web_layers * l0
     # the flange overhangs the web by whole layers on both sides
@@ -142,7 +142,7 @@ def piers(cfg: Config) -> list[Block]:
     b, l0, dim = cfg.bridge, cfg.numerics.l0, cfg.scene.dim
     if not b.pier:
         return []
-    xc = 0.5 * (_face(b.x, l0) + _face(b.x + b.deck_width, l0))
+    xc = 0.5 * (face(b.x, l0) + face(b.x + b.deck_width, l0))
     x0 = _centred(xc, _layers(b.pier_length, l0), xc, l0)
     x1 = x0 + _layers(b.pier_length, l0) * l0
     top = soffit(b, l0)
@@ -157,8 +157,8 @@ def piers(cfg: Config) -> list[Block]:
         supports = [*supports, y_end - 0.5 * b.pier_width]
     out = []
     for yc in supports:
-        y0 = _face(yc - 0.5 * b.pier_width, l0)
-        out.append(_box([x0, y0, -l0], [x1, y0 + _face(b.pier_width, l0), top]))
+        y0 = face(yc - 0.5 * b.pier_width, l0)
+        out.append(_box([x0, y0, -l0], [x1, y0 + face(b.pier_width, l0), top]))
     return out
 
 
@@ -210,11 +210,29 @@ def superstructure_mass(cfg: Config) -> float:
     return b.mass_per_length * (y1 - y0)
 
 
+def scene_of(cfg: Config):
+    """(the configuration with the bridge's water and piers in its scene,
+    the scene's particles with the deck as the last body): the bridge as a
+    scene generator, validated and expanded once. Without a bridge:
+    (cfg, ``scene.build(cfg)``)."""
+    from . import scene  # scene does not know the bridge
+
+    if not cfg.bridge.enabled:
+        return cfg, scene.build(cfg)
+    validate(cfg)
+    expanded = expand(cfg)
+    sp = scene.build(expanded, [superstructure(cfg)], [superstructure_mass(cfg)])
+    return expanded, sp
+
+
 def validate(cfg: Config) -> None:
-    """Reject a bridge that cannot be built, naming the key and value."""
+    """Reject a bridge that cannot be built, naming the key and value (and
+    the scene it makes, ``config.validate_scene``)."""
     b, s, l0 = cfg.bridge, cfg.scene, cfg.numerics.l0
     if not b.enabled:
         return
+    if not l0 > 0:
+        raise ConfigError(f"numerics.l0 must be positive, got {l0}")
     for key in (
         "deck_width",
         "slab_thickness",
@@ -264,7 +282,7 @@ def validate(cfg: Config) -> None:
             f"bridge.girder_depth = {b.girder_depth} m leaves no web above {b.flange_layers} "
             f"flange layer(s) at l0 = {l0} m: deepen the girder or lower l0"
         )
-    top = z_s + _face(b.girder_depth, l0) + _layers(b.slab_thickness, l0) * l0
+    top = z_s + face(b.girder_depth, l0) + _layers(b.slab_thickness, l0) * l0
     # the particle lattice ends at the tank's top (the headroom is empty
     # space for splashes), so a deck reaching above it would lose layers
     if top > s.tank[-1] + 1e-9:
@@ -283,3 +301,4 @@ def validate(cfg: Config) -> None:
                 f"bridge: {b.spans} spans of {b.span_length} m = {length} m do not fit the channel "
                 f"width scene.tank[1] = {s.tank[1]} m"
             )
+    validate_scene(expand(cfg))

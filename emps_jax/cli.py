@@ -10,63 +10,41 @@ from pathlib import Path
 import numpy as np
 
 from . import commands, config
-from .config import tomllib
 
 
 def _run(args) -> int:
     import jax
 
-    from . import bearings, io, plots
+    from . import bearings, bridge, io, plots
     from .rollout import Simulation, SimulationError
 
     if args.restart:
-        text = io.read_config_text(args.restart)
-        data = tomllib.loads(text)
-        for item in args.set:
-            section, key, value = config.parse_override(item)
-            data.setdefault(section, {})[key] = value
-        cfg = config.from_dict(data, name=data.pop("name", "restart"))
+        sim = Simulation.from_run(args.restart, args.set)
+        cfg = sim.cfg
         out_dir = Path(args.restart).parent
-    else:
-        cfg = config.load(args.case, args.set)
-        out_dir = Path(args.out or cfg.output.dir)
-    sim = Simulation.from_config(cfg)
-    path = out_dir / "run.h5"
-    if args.restart:
-        with io.open_run(args.restart) as f:
-            g = f["frames"]
-            if g["t"].shape[0] == 0:
-                raise io.RunFileError(f"{args.restart} has no frame to restart from")
-            if not np.array_equal(f["particles/tag"][:], sim.particles.tag):
-                raise io.RunFileError(
-                    f"{args.restart}: its particles do not match its configuration"
-                )
-            last = {k: g[k][-1] for k in ("x", "v", "p", "n")}
-            if "bodies" in f:
-                b = f["bodies"]
-                names = ("x", "q", "v", "omega", io.LOAD_FIELD, *io.PER_BODY_FIELDS)
-                last.update({f"body_{k}": b[k][-1] for k in names})
-                last["body_failed_step"] = b["failed_step"][:]
-            step = int(g["step"][-1])
-        sim.restore(last, step)
         writer = io.RunWriter.append(args.restart)
         path = Path(args.restart)
     else:
+        cfg = config.load(args.case, args.set)
+        bridge.validate(cfg)
+        out_dir = Path(args.out or cfg.output.dir)
+        sim = Simulation.from_config(cfg)
+        path = out_dir / "run.h5"
         writer = io.RunWriter.create(
             path,
             cfg,
             sim.particles.tag,
-            sim.params.dt,
+            sim.dt,
             sim.save_every,
             cfg.numerics.dtype,
-            sim.state.bodies,
+            sim.params.bodies,
             sim.particles.densities,
         )
-    p = sim.params
+    dim, l0, c = sim.static.dim, sim.static.l0, sim.timing.c
     counts = ", ".join(f"{v} {k}" for k, v in sim.particles.counts.items())
     print(
-        f"emps: {cfg.name}: {sim.n_particles} particles ({counts}), {p.dim}D, l0 = {p.l0:g} m, "
-        f"dt = {p.dt:.3g} s (c dt/l0 = {p.courant:.2f}), c = {p.c:.3g} m/s, "
+        f"emps: {cfg.name}: {sim.n_particles} particles ({counts}), {dim}D, l0 = {l0:g} m, "
+        f"dt = {sim.dt:.3g} s (c dt/l0 = {c * sim.dt / l0:.2f}), c = {c:.3g} m/s, "
         f"{sim.n_frames - sim.frame_index} frames of {sim.save_every} steps, {cfg.numerics.dtype}, "
         f"{jax.default_backend()}"
     )
@@ -87,9 +65,11 @@ def _run(args) -> int:
         f"{stats['particle_steps_per_s'] / 1e6:.2f} M particle-steps/s "
         f"(compile included), {stats['reallocations']} neighbour reallocations"
     )
-    weight = np.asarray(sim.state.bodies.mass) * cfg.physics.g
-    unit = " per m of bridge" if p.dim == 2 else ""
-    for line in bearings.summary(sim.state.bearings, p.dt, weight):
+    weight = np.asarray(sim.params.bodies.mass) * cfg.physics.g
+    unit = " per m of bridge" if dim == 2 else ""
+    for line in bearings.summary(
+        sim.state.bearings, sim.params.bearings, sim.dt, weight
+    ):
         print(f"emps: bearings{unit}: {line}")
     print(f"emps: results: {path}")
     if cfg.output.plot:

@@ -113,9 +113,8 @@ def _frames_of(args) -> list[int]:
     from . import io
     from .selection import parse_frames
 
-    with io.open_run(args.run) as f:
-        n = f["frames/t"].shape[0]
-    return parse_frames(args.frames, n, args.run)
+    with io.Run(args.run) as run:
+        return parse_frames(args.frames, run.n_frames, args.run)
 
 
 def _surface(args) -> int:

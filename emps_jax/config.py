@@ -84,12 +84,6 @@ class Numerics:
         "auto"  # strips | jax-md | auto: strips from 20 000 particles
     )
     runaway_speed: float = 4.0  # in u_max: a faster particle stops the run
-    # list columns per iteration of the predictor and gradient sums; 0: auto
-    # (one fused pass over the whole list, the fastest measured)
-    pair_block: int = 0
-    # how the pair sums hold vectors: "split" (d arrays, one per component;
-    # the faster on CPU) or "rows" ((..., d) arrays)
-    pair_layout: str = "split"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -159,6 +153,10 @@ class Config:
     output: Output = Output()
     bridge: Bridge = Bridge()
 
+
+# keys that earlier versions wrote into run files and that no longer exist;
+# ``from_dict(..., stored=True)`` (reading a run file) passes over them
+RETIRED = {"numerics": ("pair_block", "pair_layout")}
 
 SECTIONS = {
     "scene": Scene,
@@ -234,8 +232,10 @@ def _coerce(section: str, field: dataclasses.Field, value: Any) -> Any:
     return value
 
 
-def from_dict(data: dict, name: str = "custom") -> Config:
-    """Build and validate a Config; unknown sections or keys raise ConfigError."""
+def from_dict(data: dict, name: str = "custom", stored: bool = False) -> Config:
+    """Build and validate a Config; unknown sections or keys raise ConfigError.
+    stored: the configuration comes from a run file written by an earlier
+    version; its ``RETIRED`` keys are passed over."""
     kwargs: dict[str, Any] = {"name": name}
     for section, values in data.items():
         if section == "name":
@@ -247,6 +247,10 @@ def from_dict(data: dict, name: str = "custom") -> Config:
             )
         cls = SECTIONS[section]
         fields = {f.name: f for f in dataclasses.fields(cls)}
+        if stored:
+            values = {
+                k: v for k, v in values.items() if k not in RETIRED.get(section, ())
+            }
         unknown = set(values) - set(fields)
         if unknown:
             raise ConfigError(
@@ -326,25 +330,10 @@ def _positive(where: str, value: float) -> None:
         raise ConfigError(f"{where} must be positive, got {value}")
 
 
-def validate(cfg: Config) -> None:
-    """Reject impossible values with a message that names key and value."""
-    s, ph, nu, tm = cfg.scene, cfg.physics, cfg.numerics, cfg.time
-    if s.dim not in (2, 3):
-        raise ConfigError(f"scene.dim must be 2 or 3, got {s.dim}")
-    if len(s.tank) != s.dim:
-        raise ConfigError(
-            f"scene.tank must have {s.dim} sizes for dim = {s.dim}, got {list(s.tank)}"
-        )
-    for k, size in enumerate(s.tank):
-        _positive(f"scene.tank[{k}]", size)
-    if s.headroom < 0:
-        raise ConfigError(f"scene.headroom must be >= 0, got {s.headroom}")
-    if cfg.bridge.enabled:
-        from . import bridge  # bridge builds on config
-
-        _positive("numerics.l0", nu.l0)
-        bridge.validate(cfg)
-        s = bridge.expand(cfg).scene
+def validate_scene(cfg: Config) -> None:
+    """Reject impossible blocks of ``cfg.scene`` (for a bridge: of the scene
+    that ``bridge.expand`` makes), naming the key and value."""
+    s, l0 = cfg.scene, cfg.numerics.l0
     if not s.fluid:
         raise ConfigError(
             "scene.fluid is empty: give at least one {min = [...], max = [...]} block"
@@ -373,6 +362,31 @@ def validate(cfg: Config) -> None:
                     f"scene.fluid[{k}] reaches {b.min[a]}..{b.max[a]} on axis {a}, outside the "
                     f"tank 0..{s.tank[a]}: move the block or enlarge scene.tank"
                 )
+    smallest = min(min(b.max[a] - b.min[a] for a in range(s.dim)) for b in s.fluid)
+    if smallest < l0:
+        raise ConfigError(
+            f"numerics.l0 = {l0} m is larger than the thinnest fluid block ({smallest} m): lower l0"
+        )
+
+
+def validate(cfg: Config) -> None:
+    """Reject impossible values with a message that names key and value.
+    The ``[bridge]`` section is checked by ``bridge.validate`` (the bridge
+    builds on the configuration, not the reverse); ``build.build`` and
+    ``emps run`` call it."""
+    s, ph, nu, tm = cfg.scene, cfg.physics, cfg.numerics, cfg.time
+    if s.dim not in (2, 3):
+        raise ConfigError(f"scene.dim must be 2 or 3, got {s.dim}")
+    if len(s.tank) != s.dim:
+        raise ConfigError(
+            f"scene.tank must have {s.dim} sizes for dim = {s.dim}, got {list(s.tank)}"
+        )
+    for k, size in enumerate(s.tank):
+        _positive(f"scene.tank[{k}]", size)
+    if s.headroom < 0:
+        raise ConfigError(f"scene.headroom must be >= 0, got {s.headroom}")
+    if not cfg.bridge.enabled:  # a bridge's scene is checked by bridge.validate
+        validate_scene(cfg)
     for key in ("rho0", "g", "mach"):
         _positive(f"physics.{key}", getattr(ph, key))
     if ph.nu < 0 or ph.u_max < 0:
@@ -415,14 +429,6 @@ def validate(cfg: Config) -> None:
         )
     if nu.wall_layers < 1:
         raise ConfigError(f"numerics.wall_layers must be >= 1, got {nu.wall_layers}")
-    if nu.pair_block < 0:
-        raise ConfigError(
-            f"numerics.pair_block must be >= 0 (0: auto), got {nu.pair_block}"
-        )
-    if nu.pair_layout not in ("split", "rows"):
-        raise ConfigError(
-            f"numerics.pair_layout must be split or rows, got {nu.pair_layout!r}"
-        )
     if nu.capacity_multiplier < 1:
         raise ConfigError(
             f"numerics.capacity_multiplier must be >= 1, got {nu.capacity_multiplier}"
@@ -441,11 +447,6 @@ def validate(cfg: Config) -> None:
     if tm.save_dt > tm.t_end:
         raise ConfigError(
             f"time.save_dt = {tm.save_dt} s is longer than time.t_end = {tm.t_end} s"
-        )
-    smallest = min(min(b.max[a] - b.min[a] for a in range(s.dim)) for b in s.fluid)
-    if smallest < nu.l0:
-        raise ConfigError(
-            f"numerics.l0 = {nu.l0} m is larger than the thinnest fluid block ({smallest} m): lower l0"
         )
     if math.isnan(nu.l0):  # pragma: no cover
         raise ConfigError("numerics.l0 is NaN")

@@ -20,14 +20,15 @@ At the lattice design's own parameters the particles are exactly those of
 ``scene.build``. The superstructure's mass is held by construction (each
 particle keeps its mass: the same weight and, for a stretch, the same steel),
 while its centre of mass, inertia and body-frame offsets are recomputed in
-JAX from the moved particles (``mass_properties``, as ``rigid.mass_properties``
-and ``fluid.initial_state`` do in NumPy).
+JAX from the moved particles (``rigid.mass_properties``, as ``build.build``
+computes them for every body).
 
-Rollout. ``rollout(design, state0, nbr0, setup)`` applies the design to a
-state (``DesignFamily.apply``: the deck's particles, bodies and members; the
-bearings reset with an infinite capacity, so the deck is held throughout),
-then advances ``setup.n_steps`` steps of ``fluid.make_step`` in chunks of
-``setup.chunk_steps``: the neighbour list is rebuilt at the start of each
+Rollout. ``rollout(design, params0, state0, nbr0, setup)`` applies the
+design (``DesignFamily.apply``: the deck's particles and body in the state,
+its mass properties and offsets in ``Params``; the bearings reset with an
+infinite capacity, so the deck is held throughout), then advances
+``setup.n_steps`` steps by the rollout engine (``rollout.make_chunk``) in
+frames of ``setup.chunk_steps``: the neighbour list is rebuilt at the start of each
 chunk from ``lax.stop_gradient`` positions (indices are never differentiated;
 the step's own Verlet updates see detached positions too), and each chunk is
 wrapped in ``jax.checkpoint`` so that reverse mode stores one state per chunk
@@ -51,7 +52,7 @@ Typical use::
     case = prepare(cfg, t_start)            # host: pre-run to just before impact
     setup = Setup.of(case, n_steps=500, chunk_steps=25)
     value, grad = jax.jit(jax.value_and_grad(
-        lambda d: objective(d, case.state, case.nbr, setup)[0]))(case.default)
+        lambda d: objective(d, *case.start, setup)[0]))(case.default)
 """
 
 from __future__ import annotations
@@ -65,9 +66,10 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array, lax
 
-from . import bridge, fluid
+from . import bearings, bridge, fluid, rigid
 from .config import Config
 from .neighbours import NeighborList, Neighbours
+from .params import Params, Static
 from .state import State, Tag
 
 SLAB, WEB, FLANGE = 0, 1, 2
@@ -105,32 +107,13 @@ def unit(name: str, dtype=jnp.float64) -> Design:
     return Design(**{k: jnp.asarray(float(k == name), dtype) for k in FIELDS})
 
 
-def mass_properties(x: Array, mass: Array, l0: float, dim: int):
-    """JAX twin of ``rigid.mass_properties`` (with self inertia): x (M, d) m,
-    mass (M,) kg -> (total kg, com (3,) m, inertia (3, 3) kg m^2 about the
-    com); in 2D the z-x and z-y products are zeroed as ``fluid.initial_state``
-    does (a planar body rotates about z only)."""
-    x3 = jnp.pad(x, ((0, 0), (0, 3 - dim)))
-    total = jnp.sum(mass)
-    com = jnp.sum(mass[:, None] * x3, axis=0) / total
-    r = x3 - com
-    eye = jnp.eye(3, dtype=x3.dtype)
-    inertia = jnp.sum(mass * jnp.sum(r * r, axis=1)) * eye - jnp.einsum(
-        "m,mi,mj->ij", mass, r, r
-    )
-    inertia = inertia + eye * total * l0 * l0 / 6.0
-    if dim == 2:
-        keep = jnp.asarray([[1, 1, 0], [1, 1, 0], [0, 0, 1]], x3.dtype)
-        inertia = inertia * keep
-    return total, com, inertia
-
-
 @dataclasses.dataclass(frozen=True, eq=False)
 class DesignFamily:
     """The lattice design that a ``Design`` moves (static: NumPy arrays).
 
-    body: the deck's body index.  rows: (M,) rows of ``state.members`` that
-    belong to the deck.  x0: (M, d) their positions in the lattice design, m.
+    body: the deck's body index.  rows: (M,) entries of the body particles
+    (``Static.body_rows``, ``Params.bodies``) that belong to the deck.
+    particle_rows: (M,) their particle rows.  x0: (M, d) their positions in the lattice design, m.
     part: (M,) SLAB, WEB or FLANGE.  girder: (M,) girder of each (-1: slab).
     z_soffit, z_flange, z_slab: heights of the soffit, the flange top and the
     slab's underside in the lattice design, m.  default: the lattice design's
@@ -140,6 +123,7 @@ class DesignFamily:
 
     body: int
     rows: np.ndarray
+    particle_rows: np.ndarray
     x0: np.ndarray
     part: np.ndarray
     girder: np.ndarray
@@ -155,20 +139,22 @@ class DesignFamily:
     g: float
 
     @classmethod
-    def of(cls, cfg: Config, state: State) -> DesignFamily:
-        """The family of ``cfg``'s bridge deck (the last body of ``state``,
-        built by ``scene.build``; positions read from ``state``, which must
-        still hold the deck where the lattice design put it)."""
+    def of(
+        cls, cfg: Config, static: Static, params: Params, state: State
+    ) -> DesignFamily:
+        """The family of ``cfg``'s bridge deck (the last body, built by
+        ``build.build``; positions read from ``state``, which must still
+        hold the deck where the lattice design put it)."""
         b, l0, dim = cfg.bridge, cfg.numerics.l0, cfg.scene.dim
         if not b.enabled:
             raise ValueError("design studies need a [bridge] with enabled = true")
-        members = state.members
-        body = int(state.bodies.x.shape[0]) - 1
-        rows = np.nonzero(np.asarray(members.body) == body)[0]
-        x0 = np.asarray(state.particles.x, float)[np.asarray(members.index)[rows]]
+        body = static.n_bodies - 1
+        rows = np.nonzero(static.body_of == body)[0]
+        particle_rows = static.body_rows[rows]
+        x0 = np.asarray(state.particles.x, float)[particle_rows]
         z_s = bridge.soffit(b, l0)
         z_fl = z_s + b.flange_layers * l0
-        z_sl = z_s + bridge._face(b.girder_depth, l0)
+        z_sl = z_s + bridge.face(b.girder_depth, l0)
         z = x0[:, -1]
         part = np.where(z > z_sl, SLAB, np.where(z < z_fl, FLANGE, WEB))
         boxes = bridge.superstructure(cfg)[1:]  # (web, flange) per girder
@@ -187,6 +173,7 @@ class DesignFamily:
         return cls(
             body=body,
             rows=rows,
+            particle_rows=particle_rows,
             x0=x0,
             part=part,
             girder=girder,
@@ -195,7 +182,7 @@ class DesignFamily:
             z_slab=z_sl,
             default=default,
             n_girders=b.girders,
-            mass=np.asarray(members.mass, float)[rows],
+            mass=np.asarray(params.bodies.particle_mass, float)[rows],
             still_water=b.still_water,
             l0=l0,
             dim=dim,
@@ -241,54 +228,60 @@ class DesignFamily:
     def mass_properties(self, design: Design):
         """(total kg, com (3,) m, inertia (3, 3) kg m^2) of ``design``."""
         x = self.positions(design)
-        return mass_properties(x, jnp.asarray(self.mass, x.dtype), self.l0, self.dim)
+        return rigid.mass_properties(
+            x, jnp.asarray(self.mass, x.dtype), self.l0, self.dim
+        )
 
-    def apply(self, design: Design, state: State) -> State:
-        """``state`` with the deck moved to ``design``: its particles (at rest),
-        centre of mass, inertia and offsets recomputed, the body at rest and
-        unrotated, and its bearings reset: held with infinite uplift and shear
-        capacity, the load filter at the dead load, the peaks cleared."""
+    def apply(
+        self, design: Design, params: Params, state: State
+    ) -> tuple[Params, State]:
+        """(params, state) with the deck moved to ``design``: its particles
+        (at rest), centre of mass, inertia and offsets recomputed, the body
+        at rest and unrotated, and its bearings reset: held with infinite
+        uplift and shear capacity, the load filter at the dead load, the
+        peaks cleared."""
         k, dim = self.body, self.dim
         xd = self.positions(design)
-        total, com, inertia = mass_properties(
-            xd, jnp.asarray(self.mass, xd.dtype), self.l0, dim
-        )
-        pt, b, mem, br = state.particles, state.bodies, state.members, state.bearings
-        rows = jnp.asarray(mem.index)[self.rows]
+        total, com, inertia = self.mass_properties(design)
+        pt, b, br = state.particles, state.bodies, state.bearings
+        rows = jnp.asarray(self.particle_rows)
         x = pt.x.at[rows].set(xd.astype(pt.x.dtype))
         v = pt.v.at[rows].set(0.0)
         f = b.x.dtype
-        bodies = dataclasses.replace(
-            b,
+        bodies = rigid.Bodies(
             x=b.x.at[k].set(com.astype(f)),
             q=b.q.at[k].set(jnp.asarray([1.0, 0.0, 0.0, 0.0], f)),
             v=b.v.at[k].set(0.0),
             omega=b.omega.at[k].set(0.0),
-            mass=b.mass.at[k].set(total.astype(f)),
-            inertia=b.inertia.at[k].set(inertia.astype(f)),
         )
-        offset = mem.offset.at[self.rows, :dim].set(
-            (xd - com[:dim]).astype(mem.offset.dtype)
+        bp = params.bodies
+        body_prm = dataclasses.replace(
+            bp,
+            mass=bp.mass.at[k].set(total.astype(f)),
+            inertia=bp.inertia.at[k].set(inertia.astype(f)),
+            offset=bp.offset.at[self.rows, :dim].set(
+                (xd - com[:dim]).astype(bp.offset.dtype)
+            ),
         )
-        members = dataclasses.replace(mem, offset=offset)
+        bearing_prm = dataclasses.replace(
+            params.bearings,
+            capacity=params.bearings.capacity.at[k].set(jnp.inf),
+            shear_capacity=params.bearings.shear_capacity.at[k].set(jnp.inf),
+        )
         dead = jnp.zeros(3, br.load.dtype).at[dim - 1].set(-total * self.g)
-        bearings = dataclasses.replace(
+        held = dataclasses.replace(
             br,
-            capacity=br.capacity.at[k].set(jnp.inf),
-            shear_capacity=br.shear_capacity.at[k].set(jnp.inf),
             held=br.held.at[k].set(True),
             failed_step=br.failed_step.at[k].set(-1),
             peak_uplift=br.peak_uplift.at[k].set(-jnp.inf),
             peak_horizontal=br.peak_horizontal.at[k].set(0.0),
             load=br.load.at[k].set(dead),
         )
-        return dataclasses.replace(
-            state,
-            particles=dataclasses.replace(pt, x=x, v=v),
-            bodies=bodies,
-            members=members,
-            bearings=bearings,
+        params = params.replace(bodies=body_prm, bearings=bearing_prm)
+        state = state.replace(
+            particles=pt.replace(x=x, v=v), bodies=bodies, bearings=held
         )
+        return params, state
 
     def fluid_gap(self, design: Design, state: State) -> float:
         """Smallest distance from the moved deck to a fluid particle of
@@ -301,20 +294,6 @@ class DesignFamily:
             return math.inf
         d2 = ((near[:, None, :] - xd[None, :, :]) ** 2).sum(-1)
         return float(np.sqrt(d2.min()) / self.l0)
-
-
-class _Detached:
-    """The neighbour search fed with ``lax.stop_gradient`` positions: the
-    list's indices (and its Verlet reference positions) carry no gradient."""
-
-    def __init__(self, inner: Neighbours):
-        self.inner = inner
-
-    def update(self, x: Array, nbr: NeighborList) -> NeighborList:
-        return self.inner.update(lax.stop_gradient(x), nbr)
-
-    def rebuild(self, x: Array, nbr: NeighborList) -> NeighborList:
-        return self.inner.rebuild(lax.stop_gradient(x), nbr)
 
 
 @jax.tree_util.register_dataclass
@@ -340,39 +319,37 @@ class Trace:
 class Setup:
     """Static description of a differentiable rollout.
 
-    family: the design family.  params: the fluid's static numbers (dt s).
-    neighbours: the neighbour search of the scene.  n_steps: steps of the
-    rollout, a multiple of ``chunk_steps``, the steps between neighbour-list
-    rebuilds and checkpoints.  remat: "step" (checkpoint each chunk and each
-    step within it: reverse mode stores one state per chunk and per step of
-    one chunk, and one step's residuals; the default), "chunk" (each chunk
+    family: the design family.  static: the run's ``Static``.  neighbours:
+    the neighbour search of the scene.  n_steps: steps of the rollout, a
+    multiple of ``chunk_steps``, the steps between neighbour-list rebuilds
+    and checkpoints.  remat: "step" (checkpoint each chunk and each step
+    within it: reverse mode stores one state per chunk and per step of one
+    chunk, and one step's residuals; the default), "chunk" (each chunk
     only: it stores all residuals of one chunk, about 20 MB per step at 2400
-    particles) or "none".  tag: (N,) the scene's tags, handed to
-    ``fluid.make_step`` where it takes them (it then skips rows a pass does
-    not need).
+    particles) or "none".
     """
 
     family: DesignFamily
-    params: fluid.FluidParams
+    static: Static
     neighbours: Neighbours
     n_steps: int
     chunk_steps: int
     remat: str = "step"
-    tag: np.ndarray | None = None
 
     def __post_init__(self):
         if self.n_steps % self.chunk_steps:
             raise ValueError(
                 f"n_steps = {self.n_steps} is not a multiple of chunk_steps = {self.chunk_steps}"
             )
-        if self.remat not in ("none", "chunk", "step"):
-            raise ValueError(f"remat must be none, chunk or step, got {self.remat!r}")
+        if self.remat not in REMATS:
+            raise ValueError(
+                f"remat must be one of {tuple(REMATS)}, got {self.remat!r}"
+            )
 
     @classmethod
     def of(cls, case: Case, n_steps: int, chunk_steps: int, remat: str = "step"):
-        tag = np.asarray(case.sim.particles.tag)
         return cls(
-            case.family, case.params, case.neighbours, n_steps, chunk_steps, remat, tag
+            case.family, case.static, case.neighbours, n_steps, chunk_steps, remat
         )
 
     @property
@@ -380,61 +357,57 @@ class Setup:
         return self.n_steps // self.chunk_steps
 
 
-def _make_step(setup: Setup, nbrs) -> fluid.StepFn:
-    return fluid.make_step(setup.params, nbrs, tag=setup.tag)
+# the design study's names for the engine's rematerialisation policies
+REMATS = {"none": "none", "chunk": "frame", "step": "step"}
 
 
-def rollout(design: Design, state0: State, nbr0: NeighborList, setup: Setup) -> Trace:
-    """Apply ``design`` to ``state0`` and advance ``setup.n_steps`` steps with
-    the deck held. nbr0: a neighbour list allocated for ``state0`` (its
-    capacity is kept; every chunk rebuilds it). Differentiable in ``design``
-    (reverse mode memory: one state per chunk plus one chunk's residuals)."""
-    fam = setup.family
-    nbrs = _Detached(setup.neighbours)
-    step = _make_step(setup, nbrs)
-    k = fam.body
-
-    def one_step(carry, _):
-        state, nbr = step(*carry)
-        # bookkeeping of a held deck: no physical gradient, detached (see module doc)
-        b = state.bodies
-        bodies = dataclasses.replace(
-            b,
-            q=lax.stop_gradient(b.q),
-            v=lax.stop_gradient(b.v),
-            omega=lax.stop_gradient(b.omega),
-        )
-        state = dataclasses.replace(
-            state,
-            bodies=bodies,
-            bearings=lax.stop_gradient(state.bearings),
-            torque=lax.stop_gradient(state.torque),
-        )
-        return (state, nbr), state.force[k]
-
-    if setup.remat == "step":
-        one_step = jax.checkpoint(one_step, prevent_cse=False)
-
-    def chunk(carry, _):
-        state, overflow = carry
-        nbr = nbrs.rebuild(state.particles.x, nbr0)
-        (state, nbr), force = lax.scan(
-            one_step, (state, nbr), None, length=setup.chunk_steps
-        )
-        return (state, overflow | (nbr.did_buffer_overflow != 0)), force
-
-    if setup.remat in ("chunk", "step"):
-        chunk = jax.checkpoint(chunk, prevent_cse=False)
-    state = fam.apply(design, state0)
-    start = state.bearings.load[k]
-    (state, overflow), force = lax.scan(
-        chunk, (state, jnp.zeros((), bool)), None, length=setup.n_chunks
+def _detach_bookkeeping(params: Params, state: State) -> State:
+    """A held deck's bookkeeping has no physical gradient: detach it (module
+    doc), so that no 0 * inf of a guarded square root at zero reaches one."""
+    b = state.bodies
+    bodies = rigid.Bodies(
+        x=b.x,
+        q=lax.stop_gradient(b.q),
+        v=lax.stop_gradient(b.v),
+        omega=lax.stop_gradient(b.omega),
     )
+    return state.replace(
+        bodies=bodies,
+        bearings=lax.stop_gradient(state.bearings),
+        torque=lax.stop_gradient(state.torque),
+    )
+
+
+def rollout(
+    design: Design, params0: Params, state0: State, nbr0: NeighborList, setup: Setup
+) -> Trace:
+    """Apply ``design`` to (params0, state0) and advance ``setup.n_steps``
+    steps with the deck held, by the engine (``rollout.make_chunk``: the
+    list rebuilt from detached positions at each chunk's start, chunks and
+    steps checkpointed as ``setup.remat`` says). nbr0: a neighbour list
+    allocated for ``state0`` (its capacity is kept). Differentiable in
+    ``design`` and in ``params0``."""
+    from .rollout import make_chunk
+
+    fam, k = setup.family, setup.family.body
+    chunk = make_chunk(
+        fluid.make_step(setup.static, setup.neighbours, detach_list=True),
+        setup.neighbours,
+        setup.n_chunks,
+        setup.chunk_steps,
+        record_step=lambda s: s.force[k],
+        after_step=_detach_bookkeeping,
+        remat=REMATS[setup.remat],
+        detach_list=True,
+    )
+    params, state = fam.apply(design, params0, state0)
+    start = state.bearings.load[k]
+    state, nbr, out = chunk(params, state, nbr0)
     return Trace(
-        force=force.reshape(setup.n_steps, 3),
+        force=out["steps"].reshape(setup.n_steps, 3),
         error=state.error,
-        overflow=overflow,
-        weight=state.bodies.mass[k] * fam.g,
+        overflow=nbr.did_buffer_overflow != 0,
+        weight=params.bodies.mass[k] * fam.g,
         start_load=start,
     )
 
@@ -447,11 +420,11 @@ def smooth_max(f: Array, temperature: float) -> Array:
 
 
 def low_pass(force: Array, alpha: float, start: Array) -> Array:
-    """The bearings' filter (``bearings.update``) over a force history:
-    load_k = load_{k-1} + alpha (F_k - load_{k-1}), from ``start``. (T, 3)."""
+    """The bearings' filter (``bearings.low_pass``) over a force history
+    (T, 3), from ``start``."""
 
     def one(load, f):
-        load = load + alpha * (f - load)
+        load = bearings.low_pass(load, f, alpha)
         return load, load
 
     return lax.scan(one, start, force)[1]
@@ -513,6 +486,7 @@ def objectives(
 
 def objective(
     design: Design,
+    params0: Params,
     state0: State,
     nbr0: NeighborList,
     setup: Setup,
@@ -521,7 +495,7 @@ def objective(
 ) -> tuple[Array, dict[str, Array]]:
     """(objectives[name], (all objectives, error flags, overflow)) of the
     rollout of ``design``: the function to differentiate (``has_aux``)."""
-    trace = rollout(design, state0, nbr0, setup)
+    trace = rollout(design, params0, state0, nbr0, setup)
     out = objectives(trace, obj, setup.family.weight, setup.family.dim)
     aux = dict(out, error=trace.error, overflow=trace.overflow)
     return out[name], aux
@@ -530,11 +504,12 @@ def objective(
 def value_and_grad(
     setup: Setup, obj: Objective = Objective(), name: str = "smooth_peak_uplift"
 ) -> Callable:
-    """Jitted f(design, state0, nbr0) -> ((value, aux), d value / d design),
+    """Jitted f(design, params0, state0, nbr0) -> ((value, aux), d value /
+    d design),
     reverse mode through the checkpointed rollout."""
 
-    def f(design, state0, nbr0):
-        return objective(design, state0, nbr0, setup, obj, name)
+    def f(design, params0, state0, nbr0):
+        return objective(design, params0, state0, nbr0, setup, obj, name)
 
     return jax.jit(jax.value_and_grad(f, has_aux=True))
 
@@ -542,10 +517,11 @@ def value_and_grad(
 def forward(
     setup: Setup, obj: Objective = Objective(), name: str = "smooth_peak_uplift"
 ) -> Callable:
-    """Jitted f(design, state0, nbr0) -> (value, aux) without derivatives."""
+    """Jitted f(design, params0, state0, nbr0) -> (value, aux) without
+    derivatives."""
 
-    def f(design, state0, nbr0):
-        return objective(design, state0, nbr0, setup, obj, name)
+    def f(design, params0, state0, nbr0):
+        return objective(design, params0, state0, nbr0, setup, obj, name)
 
     return jax.jit(f)
 
@@ -553,13 +529,13 @@ def forward(
 def directional(
     setup: Setup, obj: Objective = Objective(), name: str = "smooth_peak_uplift"
 ) -> Callable:
-    """Jitted f(design, direction, state0, nbr0) -> (value, d value along
+    """Jitted f(design, direction, params0, state0, nbr0) -> (value, d value along
     ``direction`` (a ``Design`` of per-parameter rates)): forward mode
     (``jax.jvp``), one rollout carrying one tangent, no stored history."""
 
-    def f(design, direction, state0, nbr0):
+    def f(design, direction, params0, state0, nbr0):
         def g(d):
-            return objective(d, state0, nbr0, setup, obj, name)[0]
+            return objective(d, params0, state0, nbr0, setup, obj, name)[0]
 
         return jax.jvp(g, (design,), (direction,))
 
@@ -571,18 +547,20 @@ class Case:
     """A scene ready for design studies (host side, from ``prepare``).
 
     cfg: its configuration.  sim: the ``Simulation`` that pre-ran it.
-    state, nbr: the state at ``t_start`` and a neighbour list for it.
-    family: the deck's design family.  default: the lattice design.
-    params, neighbours: the fluid's static numbers and the neighbour search.
-    alpha: the bearings' filter weight per step (``bridge.filter_time``).
+    params, state, nbr: the run's ``Params``, the state at ``t_start`` and a
+    neighbour list for it.  family: the deck's design family.  default: the
+    lattice design.  static, neighbours: the run's ``Static`` and neighbour
+    search.  alpha: the bearings' filter weight per step
+    (``bridge.filter_time``).
     """
 
     cfg: Config
     sim: object
+    params: Params
     state: State
     nbr: NeighborList
     family: DesignFamily
-    params: fluid.FluidParams
+    static: Static
     neighbours: Neighbours
     alpha: float
 
@@ -590,16 +568,22 @@ class Case:
     def default(self) -> Design:
         return self.family.default.astype(jnp.float64)
 
+    @property
+    def start(self) -> tuple:
+        """(params, state, nbr): the arguments after the design of the
+        functions ``value_and_grad``, ``forward`` and ``directional`` make."""
+        return self.params, self.state, self.nbr
+
     def as_dtype(self, dtype) -> Case:
-        """The same case with particle fields (x, v, p, n) in ``dtype`` and
-        a neighbour list allocated for them."""
-        pt = self.state.particles
-        pt = dataclasses.replace(
-            pt, **{k: getattr(pt, k).astype(dtype) for k in ("x", "v", "p", "n")}
+        """The same case with particle fields (x, v, p, n) and the fluid's
+        params in ``dtype`` and a neighbour list allocated for them."""
+        from .build import replace_dtype
+
+        params, state = replace_dtype(self.params, self.state, dtype)
+        nbr = self.neighbours.allocate(
+            state.particles.x, int(self.nbr.idx.shape[1]) // 4
         )
-        state = dataclasses.replace(self.state, particles=pt)
-        nbr = self.neighbours.allocate(pt.x, int(self.nbr.idx.shape[1]) // 4)
-        return dataclasses.replace(self, state=state, nbr=nbr)
+        return dataclasses.replace(self, params=params, state=state, nbr=nbr)
 
 
 def prepare(cfg: Config, t_start: float = 0.0, extra_capacity: int = 8) -> Case:
@@ -615,9 +599,11 @@ def prepare(cfg: Config, t_start: float = 0.0, extra_capacity: int = 8) -> Case:
     t_end = max(t_start, tm.save_dt)
     cfg = dataclasses.replace(cfg, bridge=b, time=dataclasses.replace(tm, t_end=t_end))
     sim = Simulation.from_config(cfg)
-    family = DesignFamily.of(cfg, sim.state)
+    family = DesignFamily.of(cfg, sim.static, sim.params, sim.state)
     if t_start > 0:
         sim.run(progress=False)
     nbr = sim.neighbours.allocate(sim.state.particles.x, extra_capacity)
-    alpha = sim.params.dt / (cfg.bridge.filter_time + sim.params.dt)
-    return Case(cfg, sim, sim.state, nbr, family, sim.params, sim.neighbours, alpha)
+    alpha = float(sim.params.bearings.alpha)
+    return Case(
+        cfg, sim, sim.params, sim.state, nbr, family, sim.static, sim.neighbours, alpha
+    )

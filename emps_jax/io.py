@@ -19,17 +19,28 @@ Layout (README "Run file"):
     (bodies/* only where the scene has bodies; 2D runs keep z components zero)
 Frames are appended and flushed after every chunk, so a killed run leaves a
 readable file with every frame written until then.
+
+Writing: ``RunWriter`` takes ``Frame``s (or the equivalent dicts). Reading:
+``Run`` (``with Run.open(path) as run:``) gives the configuration as a
+``Config``, the tags, ``run.frame(k)`` as a ``Frame`` and the bodies' data;
+everything that reads a run file (surfaces, pictures, XDMF) goes through it.
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
+import functools
 from pathlib import Path
+from typing import Any
 
 import h5py
+import jax
 import numpy as np
 
 from . import __version__
-from .config import Config, to_toml
+from .config import Config, from_dict, to_toml, tomllib
+from .selection import check_frames
 from .state import TAG_NAMES
 
 FRAME_FIELDS = ("x", "v", "p", "n")
@@ -40,6 +51,74 @@ LOAD_FIELD = "load"  # (F, B, 3) the filtered load of (16)
 
 class RunFileError(ValueError):
     """A file that is missing or is not an emps-jax run."""
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Frame:
+    """The saved fields of one state (a JAX pytree; NumPy or JAX arrays).
+
+    Shapes are those of one frame; every field may carry a leading frame axis
+    F (what a chunk of the rollout returns and ``RunWriter.write`` takes).
+    N particles in d dimensions, B bodies (B may be 0: arrays of size 0).
+    In 2D forces are per metre of depth (N/m, torques N m/m).
+
+    x: (N, d) position, m.  v: (N, d) velocity, m/s.  p: (N,) pressure, Pa (8).
+    n: (N,) number density (9), unitless.
+    step: () int, steps since t = 0 (t = step dt).
+    error: () int ``state.Error`` flags.  error_step: () int, the first step
+    with an error (-1: none). (A run file keeps only frames before an error:
+    ``Run.frame`` gives 0 and -1.)
+    body_x: (B, 3) centre of mass, m.  body_q: (B, 4) orientation, unit
+    quaternion (w, x, y, z).  body_v: (B, 3) m/s.  body_omega: (B, 3) rad/s.
+    body_force: (B, 3) N, body_torque: (B, 3) N m: eqs. (13), (14), averaged
+    over the steps since the previous frame.
+    body_held: (B,) bool, still on its bearings (16).
+    body_failed_step: (B,) int, the step at which the bearings failed (-1: not
+    failed).  body_peak_uplift, body_peak_horizontal: (B,) N, the largest
+    F_v and |F_h| while held so far.  body_load: (B, 3) N, the low-passed load
+    that (16) compares.
+    """
+
+    x: Any
+    v: Any
+    p: Any
+    n: Any
+    step: Any
+    error: Any
+    error_step: Any
+    body_x: Any
+    body_q: Any
+    body_v: Any
+    body_omega: Any
+    body_force: Any
+    body_torque: Any
+    body_held: Any
+    body_failed_step: Any
+    body_peak_uplift: Any
+    body_peak_horizontal: Any
+    body_load: Any
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Frame:
+        """A Frame of a dict with exactly the field names as keys."""
+        names = [f.name for f in dataclasses.fields(cls)]
+        missing = [k for k in names if k not in d]
+        unknown = [k for k in d if k not in names]
+        if missing or unknown:
+            raise ValueError(
+                f"a frame needs exactly the keys {', '.join(names)}; "
+                f"missing: {missing or 'none'}, unknown: {unknown or 'none'}"
+            )
+        return cls(**{k: d[k] for k in names})
+
+    def as_dict(self) -> dict:
+        """{field name: array}, the fields in order."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+    def take(self, k: int) -> Frame:
+        """The first ``k`` frames (leading axis F), e.g. those before an error."""
+        return jax.tree_util.tree_map(lambda a: a[:k], self)
 
 
 class RunWriter:
@@ -62,7 +141,8 @@ class RunWriter:
         bodies=None,
         densities=(),
     ) -> RunWriter:
-        """``bodies``: the initial ``rigid.Bodies`` (mass and inertia are saved),
+        """``bodies``: what has the bodies' ``mass`` (B,) kg and ``inertia``
+        (B, 3, 3) (both are saved; e.g. ``rigid.BodyParams``), or None;
         ``densities`` (B,) kg/m^3."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -118,29 +198,39 @@ class RunWriter:
         f = h5py.File(path, "a")
         return cls(f, float(f.attrs["dt"]))
 
-    def write(self, frames: dict) -> None:
-        """Append frames (leading axis F) and flush."""
+    def write(self, frames: Frame | dict) -> None:
+        """Append frames (a ``Frame`` or its ``as_dict``, leading axis F) and flush."""
+        if not isinstance(frames, Frame):
+            frames = Frame.from_dict(frames)
         g = self.f["frames"]
-        k = len(frames["step"])
+        step = np.asarray(frames.step)
+        k = len(step)
         f0 = g["t"].shape[0]
         for name in ("t", "step", *FRAME_FIELDS):
             g[name].resize(f0 + k, axis=0)
-        g["step"][f0:] = frames["step"]
-        g["t"][f0:] = np.asarray(frames["step"], float) * self.dt
+        g["step"][f0:] = step
+        g["t"][f0:] = step.astype(float) * self.dt
         for name in FRAME_FIELDS:
-            g[name][f0:] = frames[name]
+            g[name][f0:] = getattr(frames, name)
         if "bodies" in self.f:
             b = self.f["bodies"]
             for name in (*BODY_FIELDS, *PER_BODY_FIELDS, LOAD_FIELD):
                 b[name].resize(f0 + k, axis=0)
-                b[name][f0:] = frames[f"body_{name}"]
-            failed = np.asarray(frames["body_failed_step"][-1])
+                b[name][f0:] = getattr(frames, f"body_{name}")
+            failed = np.asarray(frames.body_failed_step[-1])
             b["failed_step"][:] = failed
             b["failed_time"][:] = np.where(failed >= 0, failed * self.dt, np.nan)
         self.f.flush()
 
     def close(self) -> None:
         self.f.close()
+
+
+def _check(f: h5py.File, path) -> None:
+    if "config" not in f.attrs or "frames" not in f or "particles/tag" not in f:
+        raise RunFileError(
+            f"{path} is an HDF5 file but not an emps-jax run (no config, frames or particles/tag)"
+        )
 
 
 def open_run(path) -> h5py.File:
@@ -152,14 +242,140 @@ def open_run(path) -> h5py.File:
         f = h5py.File(path, "r")
     except OSError as e:
         raise RunFileError(f"{path} is not an HDF5 file ({e})") from None
-    if "config" not in f.attrs or "frames" not in f or "particles/tag" not in f:
+    try:
+        _check(f, path)
+    except RunFileError:
         f.close()
-        raise RunFileError(
-            f"{path} is an HDF5 file but not an emps-jax run (no config, frames or particles/tag)"
-        )
+        raise
     return f
 
 
+class Run:
+    """A run file, open for reading: ``Run.open(path)`` or ``Run(path)``, also
+    a context manager (``with Run.open(path) as run:``). ``source`` may also
+    be an open ``h5py.File`` of a run, which ``close`` then leaves open.
+
+    Attributes, read once at opening (the layout: module docstring):
+    path, file (the ``h5py.File``, for what is not modelled here),
+    dim, l0 (m), dt (s), save_every (steps per frame), tag (N,) int8
+    ``state.Tag``, times (F,) s and steps (F,) int of the frames, n_frames
+    (the frames complete in every dataset), last_step (the step of the last
+    frame; None without frames), config_text (the stored TOML), bodies
+    (dict: every dataset of ``bodies/*``: the per-frame x (F, B, 3), q, v,
+    omega, force, torque, load, held, peak_uplift, peak_horizontal and the
+    per-body mass (B,) kg, inertia (B, 3, 3), density (B,), failed_step (B,)
+    (-1: not failed), failed_time (B,) s (NaN: not failed); empty without
+    bodies), probes (dict: probe data will be stored by a later version of the
+    run file; empty until then).
+    ``config``: the run's ``Config`` (parsed on first use), ``frame(k)``:
+    frame k as a ``Frame``.
+    Raises ``RunFileError`` for a missing file or one that is not a run.
+    """
+
+    def __init__(self, source):
+        self._owned = not isinstance(source, h5py.File)
+        if self._owned:
+            self.path = Path(source)
+            self.file = open_run(self.path)
+        else:
+            self.path = Path(source.filename)
+            self.file = source
+            _check(source, self.path)
+        f = self.file
+        try:
+            self.dim = int(f.attrs["dim"])
+            self.l0 = float(f.attrs["l0"])
+            self.dt = float(f.attrs["dt"])
+            self.save_every = int(f.attrs["save_every"])
+            self.config_text = str(f.attrs["config"])
+            self.tag = f["particles/tag"][:]
+            self.times = f["frames/t"][:]
+            self.steps = f["frames/step"][:]
+            self.bodies = (
+                {k: v[()] for k, v in f["bodies"].items()} if "bodies" in f else {}
+            )
+        except KeyError as e:
+            self.close()
+            raise RunFileError(
+                f"{self.path} is an incomplete emps-jax run ({e})"
+            ) from None
+        self.n_frames = len(self.times)
+        if self.bodies:  # a run killed between writing frames/* and bodies/*
+            self.n_frames = min(self.n_frames, len(self.bodies["x"]))
+        self.times = self.times[: self.n_frames]
+        self.steps = self.steps[: self.n_frames]
+        self.last_step = int(self.steps[-1]) if self.n_frames else None
+        self.probes: dict = {}
+
+    @classmethod
+    def open(cls, source) -> Run:
+        return cls(source)
+
+    @functools.cached_property
+    def config(self) -> Config:
+        """The run's configuration (the stored TOML through ``config.from_dict``);
+        ``RunFileError`` when this version cannot load it."""
+        try:
+            return from_dict(tomllib.loads(self.config_text), name=self.path.stem)
+        except (ValueError, TypeError) as e:  # TOMLDecodeError, ConfigError
+            raise RunFileError(
+                f"{self.path}: its stored configuration does not load: {e}"
+            ) from None
+
+    @property
+    def n_particles(self) -> int:
+        return len(self.tag)
+
+    def frame(self, k: int) -> Frame:
+        """Frame k (negative: from the end) as a ``Frame`` of NumPy arrays
+        without a leading axis; ValueError naming the valid range otherwise."""
+        (k,) = check_frames([k], self.n_frames, self.path)
+        g = self.file["frames"]
+        step = self.steps[k]
+        out = {name: g[name][k] for name in FRAME_FIELDS}
+        out.update(step=step, error=np.int32(0), error_step=np.int32(-1))
+        b = self.bodies
+        if b:
+            for name in (*BODY_FIELDS, *PER_BODY_FIELDS, LOAD_FIELD):
+                out[f"body_{name}"] = b[name][k]
+            failed = b["failed_step"]  # as of frame k
+            out["body_failed_step"] = np.where(
+                (failed >= 0) & (failed <= step), failed, -1
+            )
+        else:
+            for name in (*BODY_FIELDS, LOAD_FIELD):
+                out[f"body_{name}"] = np.zeros((0, 4 if name == "q" else 3))
+            for name in PER_BODY_FIELDS:
+                out[f"body_{name}"] = np.zeros(0, bool if name == "held" else float)
+            out["body_failed_step"] = np.zeros(0, np.int64)
+        return Frame.from_dict(out)
+
+    def close(self) -> None:
+        """Close the file (not one that was handed in open)."""
+        if self._owned:
+            self.file.close()
+
+    def __enter__(self) -> Run:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"<Run {self.path}: {self.dim}D, {self.n_frames} frames>"
+
+
+@contextlib.contextmanager
+def reading(source):
+    """``with reading(source) as run:`` a ``Run`` of a path, an open
+    ``h5py.File`` or a ``Run``; closes only what it opened."""
+    if isinstance(source, Run):
+        yield source
+        return
+    with Run(source) as run:
+        yield run
+
+
 def read_config_text(path) -> str:
-    with open_run(path) as f:
-        return str(f.attrs["config"])
+    with Run(path) as run:
+        return run.config_text

@@ -3,12 +3,12 @@ number density (9), pressure gradient (2), Laplacian (3) and the collision guard
 
 Radii ``re`` are in metres. Neighbour sums run over a dense (N, K) index array
 ``idx`` in jax-md's convention: ``idx[i, k] == N`` marks an empty slot. They
-visit the columns of ``idx`` in blocks (``field_sum``): all at once (one
-fused pass, the fastest on CPU), a few at a time, or one at a time (smaller
-(N, b) intermediates).
+visit all the columns of ``idx`` in one fused pass (``field_sum``), the
+fastest measured on CPU in 2D and 3D (``CHANGELOG.md``: blocks of 4-16
+columns were 1.1-1.6x slower).
 
 How a pass is written decides its speed on CPU more than what it computes
-(``experiments/bench/layout.py``):
+(``CHANGELOG.md``, measured pass by pass before the other layouts were removed):
 
 * vectors on pairs are split by component (``Vector``: d arrays shaped like
   the pairs' r), gathered one coordinate at a time, not held as (R, K, d)
@@ -26,19 +26,40 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array, lax
 
 from .state import Tag
 
 
+def _where(r):
+    """np.where for NumPy input (host-side lattice sums in double precision),
+    else jnp.where."""
+    return np.where if isinstance(r, (np.ndarray, float)) else jnp.where
+
+
 def weight_gradient(r, re):
     """w_grad(r) = re/r - r/re for r < re, else 0 (eq. 4). r > 0."""
-    return jnp.where(r < re, re / r - r / re, 0.0)
+    return _where(r)(r < re, re / r - r / re, 0.0)
 
 
 def weight(r, re):
     """w(r) = re/r + r/re - 2 for r < re, else 0 (eq. 5). r > 0."""
-    return jnp.where(r < re, re / r + r / re - 2.0, 0.0)
+    return _where(r)(r < re, re / r + r / re - 2.0, 0.0)
+
+
+def weight_slope(r, re):
+    """dw/dr = -re/r^2 + 1/re for r < re, else 0 (the derivative of eq. 5)."""
+    return _where(r)(r < re, -re / r**2 + 1.0 / re, 0.0)
+
+
+def lattice_offsets(dim: int, reach: float) -> np.ndarray:
+    """(K, d) integer offsets of the square (2D) or cubic (3D) lattice
+    neighbours j != i of one site closer than ``reach`` (in lattice units)."""
+    k = math.ceil(reach)
+    grid = np.array(list(itertools.product(range(-k, k + 1), repeat=dim)), float)
+    r = np.sqrt(np.sum(grid * grid, axis=1))
+    return grid[(r > 0) & (r < reach)]
 
 
 class Reference(NamedTuple):
@@ -56,24 +77,28 @@ class Reference(NamedTuple):
 def lattice_reference(dim: int, l0: float, re: float) -> Reference:
     """Sums (6), (7) and lambda0 over a square (2D) or cubic (3D) lattice of
     spacing l0 around one particle, all neighbours j != i with r < re."""
-    reach = math.ceil(re / l0)
-    n0 = n0_grad = r2w = 0.0
-    for offset in itertools.product(range(-reach, reach + 1), repeat=dim):
-        if not any(offset):
-            continue
-        r = l0 * math.sqrt(sum(k * k for k in offset))
-        if r >= re:
-            continue
-        w = re / r + r / re - 2.0
-        n0 += w
-        n0_grad += re / r - r / re
-        r2w += r * r * w
-    return Reference(n0=n0, n0_grad=n0_grad, lambda0=r2w / n0)
+    r = l0 * np.sqrt(np.sum(lattice_offsets(dim, re / l0) ** 2, axis=1))
+    w = weight(r, re)
+    # summed in lattice order, one term at a time, as the references always were
+    n0 = sum(w.tolist(), 0.0)
+    n0_grad = sum(weight_gradient(r, re).tolist(), 0.0)
+    return Reference(
+        n0=n0, n0_grad=n0_grad, lambda0=sum((r * r * w).tolist(), 0.0) / n0
+    )
 
 
-# A vector on pairs: d arrays shaped like the pairs' r (split layout), or one
-# array with a trailing axis of d (row layout); the helpers below take both.
-Vector = tuple | Array
+def gradient_scale(dim: int, ref: Reference):
+    """d / n0_grad, the factor of the pressure-gradient sum (eq. 2)."""
+    return dim / ref.n0_grad
+
+
+def laplacian_scale(dim: int, ref: Reference):
+    """2d / (lambda0 n0), the factor of the Laplacian sum (eq. 3)."""
+    return 2.0 * dim / (ref.lambda0 * ref.n0)
+
+
+# A vector on pairs: a tuple of d arrays shaped like the pairs' r.
+Vector = tuple
 
 
 def components(a: Array) -> tuple:
@@ -83,28 +108,22 @@ def components(a: Array) -> tuple:
 
 def difference(a: Vector, b: Vector) -> Vector:
     """a - b, component by component."""
-    if isinstance(a, tuple):
-        return tuple(u - v for u, v in zip(a, b, strict=True))
-    return a - b
+    return tuple(u - v for u, v in zip(a, b, strict=True))
 
 
 def dot(a: Vector, b: Vector) -> Array:
     """sum over components of a * b (shaped like one component)."""
-    if isinstance(a, tuple):
-        return sum(u * v for u, v in zip(a, b, strict=True))
-    return jnp.sum(a * b, axis=-1)
+    return sum(u * v for u, v in zip(a, b, strict=True))
 
 
 def scaled(coef: Array, a: Vector) -> Vector:
     """coef * a, component by component (coef shaped like one component)."""
-    if isinstance(a, tuple):
-        return tuple(coef * u for u in a)
-    return coef[..., None] * a
+    return tuple(coef * u for u in a)
 
 
 class Pairs(NamedTuple):
-    """Geometry of each particle with its listed neighbours: all of them
-    (fields (R, K)) or a block of b columns ((R, b)).
+    """Geometry of each of the first R particles with its K listed
+    neighbours (fields (R, K)).
 
     dx: x_j - x_i, m, a ``Vector``.  r: |x_j - x_i|, m, with a safe value (not 0) where
     ``valid`` is False; r2: its square, m^2.  valid: the slot holds a real
@@ -126,26 +145,21 @@ class Pairs(NamedTuple):
     tag_j: Array
 
 
-def pairs_of(
-    x: Array, idx: Array, tag: Array, safe_r: float, split: bool = True
-) -> Pairs:
-    """Pairs of the first R particles with their neighbours in idx, (R, K) or
-    one column (R,) (N marks an empty slot), R <= N: the rows of the list that
-    a pass needs (particles are ordered fluid, rigid, wall, dummy, so the
-    moving ones and those with pressure are leading rows). x: (N, d); tag: (N,).
+def pairs_of(x: Array, idx: Array, tag: Array, safe_r: float) -> Pairs:
+    """Pairs of the first R particles with their neighbours in idx (R, K)
+    (N marks an empty slot), R <= N: the rows of the list that a pass needs
+    (particles are ordered fluid, rigid, wall, dummy, so the moving ones and
+    those with pressure are leading rows). x: (N, d); tag: (N,).
 
     Empty slots and coincident particles get r = safe_r, so that 1/r stays
     finite in the forward pass and in gradients (guard before dividing).
-    split: dx as d arrays shaped like r, gathered one coordinate at a time;
-    else one (..., d) array.
+    dx is d arrays shaped like r, gathered one coordinate at a time: XLA on
+    CPU handles a minor axis of 2 or 3 poorly (the 2D 90 k gradient pass
+    19.5 -> 9.7 ms against one (R, K, d) gather, ``CHANGELOG.md``).
     """
     n, rows = x.shape[0], idx.shape[0]
     j = jnp.minimum(idx, n - 1)
-    column = (1,) * (idx.ndim - 1)
-    if split:
-        dx = tuple(c[j] - c[:rows].reshape((rows,) + column) for c in components(x))
-    else:
-        dx = x[j] - x[:rows].reshape((rows,) + column + x.shape[1:])
+    dx = tuple(c[j] - c[:rows, None] for c in components(x))
     r2 = dot(dx, dx)
     valid = (idx < n) & (r2 > 0.0)
     r2 = jnp.where(valid, r2, safe_r * safe_r)
@@ -157,29 +171,9 @@ def _split(tree):
     return jax.tree.map(lambda a: components(a) if a.ndim == 2 else a, tree)
 
 
-def _column(x, fields, tag, idx_col, rows: int, safe_r: float, split: bool):
-    """Pairs of the first ``rows`` particles with the neighbours in a block of
-    columns (rows, b) of the list, and the fields at both ends:
-    (pairs, own (rows, 1, ...), nb (rows, b, ...)); with ``split``, fields
-    already split by ``_split``."""
-    pairs = pairs_of(x, idx_col, tag, safe_r, split)
-    own = jax.tree.map(lambda a: a[:rows].reshape((rows, 1) + a.shape[1:]), fields)
-    nb = jax.tree.map(lambda a: a[pairs.j], fields)
-    return pairs, own, nb
-
-
-def _blocks(idx, block: int):
-    """(R, K) -> (ceil(K / b), R, b): the list's columns in blocks of b,
-    padded with empty slots (the largest index + 1 marks one, as N does)."""
-    r, k = idx.shape
-    nb = -(-k // block)
-    pad = jnp.full((r, nb * block - k), jnp.iinfo(idx.dtype).max, idx.dtype)
-    return jnp.concatenate([idx, pad], axis=1).reshape(r, nb, block).transpose(1, 0, 2)
-
-
 @jax.custom_jvp
 def sum_pairs(terms: tuple) -> tuple:
-    """Each (R, b, ...) array of ``terms`` summed over its pairs (axis 1), all
+    """Each (R, K, ...) array of ``terms`` summed over its pairs (axis 1), all
     in one variadic reduction: XLA then evaluates the terms once per pair in
     one loop instead of once per output with the shared parts stored
     between (the 2D 90 k predictor pass alone 29 -> 11 ms, timed in turns).
@@ -198,46 +192,25 @@ def _sum_pairs_jvp(primals, tangents):
     return sum_pairs(terms), tuple(jnp.sum(t, axis=1) for t in dterms)
 
 
-def field_sum(
-    term, x, fields, tag, idx, rows: int, init, safe_r: float, block=1, split=True
-):
+def field_sum(term, x, fields, tag, idx, rows: int, init, safe_r: float):
     """sum over neighbours of term(pairs, f_i, f_j) for the first ``rows`` rows
-    of idx; returns a pytree shaped like ``init`` (rows, ...).
+    of idx, in one fused pass over the whole list; returns a pytree shaped
+    like ``init`` (rows, ...).
 
     fields: a pytree of per-particle arrays, (N,) scalars (pressures) or
     (N, d) vectors (velocities), that ``term`` sees at the pair's own end
-    (f_i, (rows, 1)) and at its neighbours (f_j, (rows, b)), vectors as a
+    (f_i, (rows, 1)) and at its neighbours (f_j, (rows, K)), vectors as a
     ``Vector``; x: (N, d); idx: (R_list, K), R_list >= rows. ``term``
     returns a pytree shaped like ``init`` whose (rows, d) leaves are
     ``Vector``s of pairs.
-
-    block: list columns visited at once (``lax.fori_loop`` over blocks of b
-    columns; b >= K, e.g. ``FUSED``: one fused pass over the whole list, the
-    fastest on CPU in 2D and 3D, ``experiments/bench/blocks.py``).
-
-    split: vectors in the split layout (``Vector``; the faster on CPU in 2D
-    and 3D, forward and reverse, ``experiments/bench/layout.py``), else as
-    (..., d) arrays.
     """
-    k = idx.shape[1]
-    if split:
-        fields, acc = _split(fields), _split(init)
-    else:
-        acc = init
-
-    def add(acc, idx_block):
-        out = term(*_column(x, fields, tag, idx_block, rows, safe_r, split))
-        leaves, tree = jax.tree.flatten(out)
-        sums = jax.tree.unflatten(tree, sum_pairs(tuple(leaves)))
-        return jax.tree.map(jnp.add, acc, sums)
-
-    if block >= k:
-        acc = add(acc, idx[:rows])
-    else:
-        idx_b = _blocks(idx[:rows], block)
-        acc = lax.fori_loop(0, idx_b.shape[0], lambda i, a: add(a, idx_b[i]), acc)
-    if not split:
-        return acc
+    fields, acc = _split(fields), _split(init)
+    pairs = pairs_of(x, idx[:rows], tag, safe_r)
+    own = jax.tree.map(lambda a: a[:rows, None], fields)
+    nb = jax.tree.map(lambda a: a[pairs.j], fields)
+    leaves, tree = jax.tree.flatten(term(pairs, own, nb))
+    sums = jax.tree.unflatten(tree, sum_pairs(tuple(leaves)))
+    acc = jax.tree.map(jnp.add, acc, sums)
     return jax.tree.map(
         lambda a, s: jnp.stack(s, axis=1) if a.ndim == 2 else s, init, acc
     )
@@ -299,22 +272,11 @@ def collision_term(
     return scaled(coef, pairs.dx)
 
 
-FUSED = 1 << 30  # a block wider than any list: one fused pass (``field_sum``)
-
-
 def number_density(
-    x: Array,
-    idx: Array,
-    tag: Array,
-    re: float,
-    safe_r: float,
-    rows: int | None = None,
-    block: int = FUSED,
-    split: bool = True,
+    x: Array, idx: Array, tag: Array, re: float, safe_r: float, rows=None
 ) -> Array:
     """n_i = sum_j w(r_ij) (eq. 9 without rho0 / n0) of the first ``rows``
-    rows of idx (all by default). Returns (rows,). block, split:
-    ``field_sum``."""
+    rows of idx (all by default). Returns (rows,)."""
     rows = idx.shape[0] if rows is None else rows
     return field_sum(
         lambda pr, _i, _j: density_term(pr, re),
@@ -325,8 +287,6 @@ def number_density(
         rows,
         jnp.zeros(rows, x.dtype),
         safe_r,
-        block,
-        split,
     )
 
 
@@ -338,14 +298,11 @@ def pressure_gradient(
     re: float,
     ref: Reference,
     safe_r: float,
-    rows: int | None = None,
-    block: int = 1,
-    split: bool = True,
+    rows=None,
 ) -> Array:
     """<grad P>_i = d/n0_grad sum_j (P_j + P_i) (x_j - x_i)/r^2 w_grad(r) (eq. 2)
     of the first ``rows`` rows of idx (all by default). p: (N,) Pa.
-    Returns (rows, d), Pa/m. block, split: ``field_sum``."""
-    dim = x.shape[1]
+    Returns (rows, d), Pa/m."""
     rows = idx.shape[0] if rows is None else rows
     total = field_sum(
         lambda pr, p_i, p_j: gradient_term(pr, p_i + p_j, re),
@@ -356,10 +313,8 @@ def pressure_gradient(
         rows,
         jnp.zeros_like(x[:rows]),
         safe_r,
-        block,
-        split,
     )
-    return (dim / ref.n0_grad) * total
+    return gradient_scale(x.shape[1], ref) * total
 
 
 def laplacian(
@@ -367,7 +322,6 @@ def laplacian(
 ) -> Array:
     """<lap u>_i = 2d/(lambda0 n0) sum_j (u_j - u_i) w(r_ij) (eq. 3). u: (N, d);
     ``ref`` computed with the same re.  Returns (N, d), (units of u)/m^2."""
-    dim = x.shape[1]
     rows = idx.shape[0]
     total = field_sum(
         lambda pr, u_i, u_j: laplacian_term(pr, difference(u_j, u_i), re),
@@ -379,24 +333,4 @@ def laplacian(
         jnp.zeros_like(u[:rows]),
         safe_r,
     )
-    return (2.0 * dim / (ref.lambda0 * ref.n0)) * total
-
-
-def collision_impulse(
-    x: Array,
-    idx: Array,
-    tag: Array,
-    v: Array,
-    distance: float,
-    restitution: float,
-    safe_r: float,
-) -> Array:
-    """Summed ``collision_term`` of every particle, (N, d) m/s (unmasked)."""
-
-    def term(pr, v_i, v_j):
-        return collision_term(pr, difference(v_j, v_i), distance, restitution)
-
-    rows = idx.shape[0]
-    return field_sum(
-        term, x, v, tag, idx, rows, jnp.zeros_like(v[:rows]), safe_r, FUSED
-    )
+    return laplacian_scale(x.shape[1], ref) * total

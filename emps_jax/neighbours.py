@@ -314,5 +314,6 @@ def builder_for(choice: str, n_particles: int) -> str:
 
 
 def overflowed(nbr: NeighborList) -> bool:
-    """True if a rebuild since allocation ran out of room (host side)."""
-    return bool(nbr.did_buffer_overflow)
+    """True if a rebuild since allocation ran out of room (host side; in
+    any member of a batched list)."""
+    return bool(np.any(np.asarray(nbr.did_buffer_overflow)))

@@ -23,8 +23,6 @@ from pathlib import Path
 
 import matplotlib
 
-from .config import tomllib
-
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
@@ -45,36 +43,40 @@ _LABEL = {"pressure": "pressure (Pa)", "speed": "speed (m/s)"}
 
 
 class RunView:
-    """What every picture of one run needs, read once from the open run file
-    ``f``: tag (N,), l0 (m), dim, t (F,) s, the case name, the tank size and the
-    projection (x and the vertical axis)."""
+    """What every picture of one run needs, read once from ``run`` (an
+    ``io.Run``, an open run file or a path, which then stays open with the
+    view): tag (N,), l0 (m), dim, t (F,) s, the case name, the tank size and
+    the projection (x and the vertical axis)."""
 
-    def __init__(self, f, path=None):
-        self.f = f
-        self.path = Path(path) if path is not None else Path(f.filename)
-        self.tag = f["particles/tag"][:]
-        self.l0 = float(f.attrs["l0"])
-        self.dim = int(f.attrs["dim"])
-        self.t = f["frames/t"][:]
-        self.n_frames = len(self.t)
+    def __init__(self, run, path=None):
+        self.run = run if isinstance(run, io.Run) else io.Run(run)
+        self.path = Path(path) if path is not None else self.run.path
+        self.tag = self.run.tag
+        self.l0 = self.run.l0
+        self.dim = self.run.dim
+        self.t = self.run.times
+        self.n_frames = self.run.n_frames
         try:
-            cfg = tomllib.loads(str(f.attrs["config"]))
-        except tomllib.TOMLDecodeError:
-            cfg = {}
-        self.name = str(cfg.get("name", self.path.stem))
-        self.tank = cfg.get("scene", {}).get("tank")
-        self.has_bodies = "bodies" in f and f["bodies/x"].shape[0] == self.n_frames
+            cfg = self.run.config
+            self.name, self.tank = cfg.name, cfg.scene.tank
+        except io.RunFileError:
+            self.name, self.tank = self.path.stem, None
+        self.has_bodies = bool(self.run.bodies)
         self.vert = self.dim - 1
         self.fluid = self.tag == Tag.FLUID
         self.body = self.tag == Tag.RIGID
         solid = (self.tag == Tag.WALL) | (self.tag == Tag.DUMMY)
-        x0 = f["frames/x"][0] if self.n_frames else np.zeros((len(self.tag), self.dim))
+        x0 = (
+            self.run.frame(0).x
+            if self.n_frames
+            else np.zeros((len(self.tag), self.dim))
+        )
         if self.dim == 3 and self.tank is not None:
             # leave out the side walls (y outside the tank), keep floor, ends, piers
             y = x0[:, 1]
             solid &= (y > 0) & (y < float(self.tank[1]))
         self.walls = self._project(x0[solid])
-        self.tank_walls = surface.Walls.from_run(f)  # for the free surface
+        self.tank_walls = surface.Walls.from_run(self.run)  # for the free surface
 
     def _project(self, x: np.ndarray) -> np.ndarray:
         """(M, d) -> (M, 2): x and the vertical axis."""
@@ -83,12 +85,13 @@ class RunView:
     def frame(self, k: int, color: str = "pressure") -> dict:
         """Frame k: fluid (M, 2) plotted positions, their colour values, the
         fluid positions (M, d) for the surface, the bodies' (B, 2) positions."""
-        x = self.f["frames/x"][k]
+        fr = self.run.frame(k)
+        x = fr.x
         xf = x[self.fluid]
         if color == "pressure":
-            val = self.f["frames/p"][k][self.fluid]
+            val = fr.p[self.fluid]
         else:
-            val = np.linalg.norm(self.f["frames/v"][k][self.fluid], axis=-1)
+            val = np.linalg.norm(fr.v[self.fluid], axis=-1)
         ok = np.isfinite(xf).all(axis=1)
         out = {"t": float(self.t[k]), "fluid_x": xf[ok], "value": np.asarray(val)[ok]}
         xb = x[self.body]
@@ -109,7 +112,7 @@ class RunView:
             lo, hi = self.walls.min(0), self.walls.max(0)
         moving = self.fluid | self.body
         for k in frames:
-            p = self._project(self.f["frames/x"][k][moving])
+            p = self._project(self.run.frame(k).x[moving])
             p = p[np.isfinite(p).all(axis=1)]
             if len(p):
                 lo, hi = np.minimum(lo, p.min(0)), np.maximum(hi, p.max(0))
@@ -246,8 +249,8 @@ def force_history(view: RunView, path) -> Path | None:
     if not view.has_bodies:
         return None
     t = view.t
-    force = view.f["bodies/force"][:]
-    torque = view.f["bodies/torque"][:]
+    force = view.run.bodies["force"][: view.n_frames]
+    torque = view.run.bodies["torque"][: view.n_frames]
     comps = ("x", "y") if view.dim == 2 else ("x", "y", "z")
     tcomps = (2,) if view.dim == 2 else (0, 1, 2)
     unit = " per metre of depth" if view.dim == 2 else ""
@@ -286,7 +289,7 @@ def render_run(
     gif_width_px: int = 560,
     progress: bool = False,
 ) -> dict:
-    """Render a run file.
+    """Render a run file (a path or an ``io.Run``).
 
     frames: snapshot frames (default 5 spread over the run); the animation
     runs over ``animation_frames`` (default: ``frames`` when more than one was
@@ -297,10 +300,12 @@ def render_run(
     """
     if color not in COLORS:
         raise ValueError(f"color must be one of {', '.join(COLORS)}, got {color!r}")
-    run_path = Path(run_path)
-    out_dir = Path(out_dir) if out_dir is not None else run_path.parent / "render"
-    with io.open_run(run_path) as f:
-        view = RunView(f, run_path)
+    with io.reading(run_path) as run:
+        view = RunView(run)
+        run_path = run.path
+        if out_dir is None:
+            out_dir = run_path.parent / "render"
+        out_dir = Path(out_dir)
         n = view.n_frames
         if frames is None:
             snaps = default_snapshots(n) if n else []

@@ -18,7 +18,6 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax import Array
 
 
@@ -70,75 +69,101 @@ def world_inertia(q: Array, inertia_body: Array) -> Array:
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Bodies:
-    """B rigid bodies (world frame unless said).
+    """The evolving part of B rigid bodies (world frame).
 
     x: (B, 3) centre of mass, m.  q: (B, 4) orientation (w, x, y, z).
-    v: (B, 3) m/s.  omega: (B, 3) rad/s.  mass: (B,) kg.
-    inertia: (B, 3, 3) body-frame inertia about the centre of mass, kg m^2.
+    v: (B, 3) m/s.  omega: (B, 3) rad/s.
     """
 
     x: Array
     q: Array
     v: Array
     omega: Array
+
+    @classmethod
+    def at_rest(cls, com, dtype) -> Bodies:
+        """Bodies at rest, unrotated, with centres of mass ``com`` (B, 3) m."""
+        com = jnp.asarray(com, dtype)
+        nb = com.shape[0]
+        unit = jnp.asarray([1.0, 0.0, 0.0, 0.0], dtype)
+        zero = jnp.zeros((nb, 3), dtype)
+        return cls(x=com, q=jnp.tile(unit, (nb, 1)), v=zero, omega=zero)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class BodyParams:
+    """What the bodies are made of (constant in a run; a ``Params`` leaf).
+
+    mass: (B,) kg.  inertia: (B, 3, 3) body-frame inertia about the centre
+    of mass, kg m^2.  offset: (M, 3) body-frame position of each body
+    particle relative to its body's centre of mass, m.  particle_mass: (M,)
+    kg, rho_body l0^d.  inv_rho: (M,) 1 / rho_body, m^3/kg, which turns the
+    fluid's push -<grad P> into an acceleration (method.md section 3).
+    """
+
     mass: Array
     inertia: Array
-
-    @property
-    def angular_momentum(self) -> Array:
-        """(B, 3) world-frame L = I_world omega, kg m^2/s."""
-        iw = jax.vmap(world_inertia)(self.q, self.inertia)
-        return jnp.einsum("bij,bj->bi", iw, self.omega)
+    offset: Array
+    particle_mass: Array
+    inv_rho: Array
 
 
-def mass_properties(
-    x: np.ndarray, mass: np.ndarray, l0: float, dim: int, self_inertia=True
-):
+def angular_momentum(bodies: Bodies, inertia: Array) -> Array:
+    """(B, 3) world-frame L = I_world omega, kg m^2/s; inertia (B, 3, 3)."""
+    iw = jax.vmap(world_inertia)(bodies.q, inertia)
+    return jnp.einsum("bij,bj->bi", iw, bodies.omega)
+
+
+def mass_properties(x: Array, mass: Array, l0: float, dim: int):
     """Mass, centre of mass and inertia of a body made of particles.
 
     x: (M, d) positions, m; mass: (M,) kg. Each particle counts as a point
-    mass plus (``self_inertia``) its own inertia as a uniform square (2D, about
-    z) or cube (3D) of side l0, m l0^2 / 6 about each axis, so that a filled
-    box gets the inertia of the continuous box exactly. Without it the body is
-    the point masses alone, and (15) then returns the particles' angular
-    momentum exactly. Returns (mass, com (3,), inertia (3, 3)); 2D positions
-    are padded with z = 0.
+    mass plus its own inertia as a uniform square (2D, about z) or cube (3D)
+    of side l0, m l0^2 / 6 about each axis, so that a filled box gets the
+    inertia of the continuous box exactly. In 2D the z-x and z-y products
+    are zeroed: a planar body rotates about z only. Returns (mass (),
+    com (3,), inertia (3, 3)), JAX arrays (differentiable in x); 2D
+    positions are padded with z = 0.
     """
-    x3 = np.zeros((len(x), 3))
-    x3[:, :dim] = x
-    total = float(mass.sum())
-    com = (mass[:, None] * x3).sum(0) / total
+    x = jnp.asarray(x)
+    mass = jnp.asarray(mass, x.dtype)
+    x3 = jnp.pad(x, ((0, 0), (0, 3 - dim)))
+    total = jnp.sum(mass)
+    com = jnp.sum(mass[:, None] * x3, axis=0) / total
     r = x3 - com
-    inertia = np.einsum("m,mk,ij->ij", mass, r * r, np.eye(3)) - np.einsum(
+    eye = jnp.eye(3, dtype=x3.dtype)
+    inertia = jnp.sum(mass * jnp.sum(r * r, axis=1)) * eye - jnp.einsum(
         "m,mi,mj->ij", mass, r, r
     )
-    if self_inertia:
-        inertia += np.eye(3) * total * l0 * l0 / 6.0
+    inertia = inertia + eye * total * l0 * l0 / 6.0
+    if dim == 2:
+        keep = jnp.asarray([[1, 1, 0], [1, 1, 0], [0, 0, 1]], x3.dtype)
+        inertia = inertia * keep
     return total, com, inertia
 
 
 def loads(
     bodies: Bodies,
+    prm: BodyParams,
     body_id: Array,
-    m: Array,
-    offsets: Array,
     v_old: Array,
     v_hat: Array,
-    dt: float,
+    dt,
     planar: bool,
 ):
     """F and N on each body from its particles' momentum change, (13), (14).
 
-    body_id: (M,) body of each body particle; m: (M,) particle mass, kg;
-    offsets: (M, 3) body-frame position of each particle relative to its
-    centre of mass; v_old, v_hat: (M, 3) particle velocities before and after
-    the fluid step. The arms are r_i^k - r_g^k = R(q^k) offset. Returns
+    prm: the particles' masses (kg) and body-frame offsets from the centre
+    of mass; body_id: (M,) body of each body particle; v_old, v_hat: (M, 3)
+    particle velocities before and after the fluid step. The arms are
+    r_i^k - r_g^k = R(q^k) offset. Returns
     (F (B, 3), N (B, 3)), N and N m (per metre of depth in 2D); F includes the
     weight, since the fluid step applied g to the body's particles.
     """
     nb = bodies.x.shape[0]
-    r_rel = jax.vmap(rotate)(bodies.q[body_id], offsets)
-    dp = m[:, None] * (v_hat - v_old) / dt
+    r_rel = jax.vmap(rotate)(bodies.q[body_id], prm.offset)
+    dp = prm.particle_mass[:, None] * (v_hat - v_old) / dt
     force = jax.ops.segment_sum(dp, body_id, nb)  # (13)
     torque = jax.ops.segment_sum(jnp.cross(r_rel, dp), body_id, nb)  # (14)
     if planar:
@@ -149,11 +174,11 @@ def loads(
 
 def move(
     bodies: Bodies,
+    prm: BodyParams,
     force: Array,
     torque: Array,
     body_id: Array,
-    offsets: Array,
-    dt: float,
+    dt,
     held: Array | None = None,
 ):
     """Advance the bodies by (11), (12) and place their particles by (15).
@@ -165,10 +190,10 @@ def move(
     and (15) is evaluated with these new arms, so that the particles carry
     exactly the body's momentum and angular momentum.
     """
-    v_new = bodies.v + dt * force / bodies.mass[:, None]  # (11)
-    ang = bodies.angular_momentum + dt * torque  # (12), conservative form
+    v_new = bodies.v + dt * force / prm.mass[:, None]  # (11)
+    ang = angular_momentum(bodies, prm.inertia) + dt * torque  # (12), conservative
     q_new, omega_new = jax.vmap(_advance_rotation, in_axes=(0, 0, 0, 0, None))(
-        bodies.q, bodies.omega, ang, bodies.inertia, dt
+        bodies.q, bodies.omega, ang, prm.inertia, dt
     )
     x_new = bodies.x + 0.5 * dt * (bodies.v + v_new)
     if held is not None:
@@ -177,19 +202,11 @@ def move(
         q_new = jnp.where(keep, bodies.q, q_new)
         v_new = jnp.where(keep, 0.0, v_new)
         omega_new = jnp.where(keep, 0.0, omega_new)
-    new = dataclasses.replace(bodies, x=x_new, q=q_new, v=v_new, omega=omega_new)
-    arm = jax.vmap(rotate)(q_new[body_id], offsets)
+    new = Bodies(x=x_new, q=q_new, v=v_new, omega=omega_new)
+    arm = jax.vmap(rotate)(q_new[body_id], prm.offset)
     x_particles = x_new[body_id] + arm
     v_particles = v_new[body_id] + jnp.cross(omega_new[body_id], arm)  # (15)
     return new, x_particles, v_particles
-
-
-def project(bodies, body_id, m, offsets, v_old, v_hat, dt, planar, held=None):
-    """The whole passively-moving-solid step, (13)-(15): ``loads`` then
-    ``move``. Returns (bodies at k+1, F, N, particle positions, velocities)."""
-    force, torque = loads(bodies, body_id, m, offsets, v_old, v_hat, dt, planar)
-    new, xp, vp = move(bodies, force, torque, body_id, offsets, dt, held)
-    return new, force, torque, xp, vp
 
 
 def _advance_rotation(q, omega, ang, inertia_body, dt):

@@ -1,13 +1,36 @@
-"""Rollouts: chunks of nested ``lax.scan`` with host checks between chunks.
+"""One rollout engine: a chunk factory whose policies are arguments, and one
+host driver that owns overflow and errors.
 
-A chunk advances ``frames_per_chunk`` frames of ``save_every`` steps each and
-returns the frames from the scan. After each chunk the host reads the
-neighbour-list overflow bit: on overflow the list is reallocated with more room
-and the chunk re-run from its start, so no frame is ever computed with a
-truncated list. Errors raised inside the step (NaN, escape, runaway) stop the
-run with a ``SimulationError`` after the frames before the error are handed to
-the writer. The neighbour list is rebuilt at the start of every frame, so a run
-restarted from a saved frame continues exactly as an uninterrupted one.
+``make_chunk`` returns a pure, jittable ``chunk(params, state, nbr, count)``
+that advances ``frames`` frames of ``save_every`` steps in nested
+``lax.scan``s, recording what ``record_step`` takes of every step and
+``record_frame`` of every frame end. Its policies:
+
+* ``rebuild``: "frame" rebuilds the neighbour list at the start of every
+  frame (so a run restarted from a saved frame continues exactly as an
+  uninterrupted one); "moved" at the chunk's start and before any step once
+  a particle (in any member of a batch) has moved ``trigger`` * skin / 2
+  since the last build, in one ``lax.cond`` (under ``vmap`` jax-md's own
+  conditional rebuild would run in every step); "none": the step's own
+  Verlet updates only.
+* ``remat``: "none", "frame" (``jax.checkpoint`` around each frame: reverse
+  mode stores one state per frame and recomputes its steps) or "step" (each
+  step inside a frame too: one step's residuals at a time).
+* ``batched``: params, state and list carry a leading member axis and the
+  step and rebuild are ``vmap``ped over it.
+* ``after_step(params, state) -> state``: applied after every step (the
+  settling's damping, a design study's detaching of bookkeeping).
+
+``drive`` runs a chunk on the host to a frame count: after each call it reads
+the list's overflow bit (any member): on overflow the list is reallocated
+wider and the chunk re-run from its start, so no frame is ever computed with
+a truncated list; after ``max_reallocations`` it gives up with a
+``SimulationError``. Error flags raised inside the step (NaN, escape,
+runaway, stale list) stop the run with a ``SimulationError`` whose message
+``explain`` writes, after the frames before the error are handed over.
+
+``Simulation.run``, its settling, the wave batch, the design rollouts and
+the reference runs of the tests are all calls to these two functions.
 """
 
 from __future__ import annotations
@@ -21,110 +44,313 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from . import fluid, scene
+from . import build, config, fluid, io
 from .config import Config
-from .neighbours import NeighborList, Neighbours, builder_for, overflowed
+from .neighbours import NeighborList, Neighbours, overflowed
+from .params import Params, Static
 from .state import Error, State, Tag
 
-Frame = dict[str, np.ndarray]
+REBUILDS = ("frame", "moved", "none")
+REMATS = ("none", "frame", "step")
 
 
 class SimulationError(RuntimeError):
     """The run became unphysical; the message says when, what and what to change."""
 
 
+def make_chunk(
+    step: fluid.StepFn,
+    neighbours: Neighbours,
+    frames: int,
+    save_every: int,
+    record_step: Callable | None = None,
+    record_frame: Callable | None = None,
+    after_step: Callable | None = None,
+    rebuild: str = "frame",
+    trigger: float = 0.6,
+    remat: str = "none",
+    batched: bool = False,
+    detach_list: bool = False,
+):
+    """A pure ``chunk(params, state, nbr, count=None) -> (state, nbr, out)``.
+
+    Advances ``frames`` frames of ``save_every`` steps; with ``count`` (a
+    traced int) only the first ``count`` frames step, the rest repeat the
+    last state (one compiled chunk serves a shorter last chunk).
+    out["steps"]: ``record_step(state)`` of every step, leading axes
+    (frames, save_every); out["frames"]: ``record_frame(state, steps)`` at
+    every frame end, ``steps`` being that frame's step records (leading
+    axis frames); out["error"]: (frames,) the error flags at each frame end
+    ((frames, B) batched). detach_list: the list is built from
+    ``lax.stop_gradient`` positions (indices carry no gradient). See the
+    module docstring for the policies.
+    """
+    if rebuild not in REBUILDS:
+        raise ValueError(f"rebuild must be one of {REBUILDS}, got {rebuild!r}")
+    if remat not in REMATS:
+        raise ValueError(f"remat must be one of {REMATS}, got {remat!r}")
+    record_step = record_step or (lambda s: ())
+    record_frame = record_frame or (lambda s, steps: ())
+    after_step = after_step or (lambda p, s: s)
+    limit2 = (trigger * 0.5 * neighbours.skin) ** 2
+
+    def detached(x):
+        return lax.stop_gradient(x) if detach_list else x
+
+    def rebuild_one(x, nbr):
+        return neighbours.rebuild(detached(x), nbr)
+
+    def moved_one(state, nbr):
+        pt = state.particles
+        moved = neighbours.moved2(detached(pt.x), nbr)
+        return jnp.max(jnp.where(pt.tag != Tag.INACTIVE, moved, 0.0))
+
+    def step_one(params, state, nbr):
+        state, nbr = step(params, state, nbr)
+        return after_step(params, state), nbr
+
+    vstep, vrebuild, vmoved = step_one, rebuild_one, moved_one
+    if batched:
+        vstep, vrebuild, vmoved = map(jax.vmap, (step_one, rebuild_one, moved_one))
+
+    def chunk(params: Params, state: State, nbr: NeighborList, count=None):
+        def one_step(carry, first):
+            state, nbr = carry
+            if rebuild == "moved":
+                need = first | jnp.any(vmoved(state, nbr) > limit2)
+                nbr = lax.cond(need, vrebuild, lambda x, n: n, state.particles.x, nbr)
+            state, nbr = vstep(params, state, nbr)
+            return (state, nbr), record_step(state)
+
+        if remat == "step":
+            one_step = jax.checkpoint(one_step, prevent_cse=False)
+
+        def advance_frame(carry, k):
+            state, nbr = carry
+            if rebuild == "frame":
+                nbr = vrebuild(state.particles.x, nbr)
+            firsts = (jnp.arange(save_every) == 0) & (k == 0)
+            return lax.scan(one_step, (state, nbr), firsts)
+
+        if remat in ("frame", "step"):
+            advance_frame = jax.checkpoint(advance_frame, prevent_cse=False)
+
+        empty = jax.eval_shape(lambda c: advance_frame(c, 0)[1], (state, nbr))
+
+        def skip(carry, k):
+            zeros = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), empty)
+            return carry, zeros
+
+        def one_frame(carry, k):
+            if count is None:
+                carry, steps = advance_frame(carry, k)
+            else:
+                carry, steps = lax.cond(k < count, advance_frame, skip, carry, k)
+            out = {
+                "steps": steps,
+                "frames": record_frame(carry[0], steps),
+                "error": carry[0].error,
+            }
+            return carry, out
+
+        (state, nbr), out = lax.scan(one_frame, (state, nbr), jnp.arange(frames))
+        return state, nbr, out
+
+    return chunk
+
+
+@dataclasses.dataclass
+class DriveStats:
+    """What ``drive`` did: frames advanced, seconds in chunk calls (with
+    their first compilation), reallocations of the list."""
+
+    frames: int = 0
+    compute_s: float = 0.0
+    reallocations: int = 0
+
+
+def drive(
+    chunk,
+    params: Params,
+    state: State,
+    nbr: NeighborList,
+    n_frames: int,
+    frames_per_call: int,
+    allocate: Callable[[State, int], NeighborList],
+    on_output: Callable[[dict], None] | None = None,
+    explain: Callable[[dict, int], str] | None = None,
+    extra_capacity: int = 0,
+    max_reallocations: int = 6,
+    time_of: Callable[[State], float] = lambda s: float("nan"),
+    progress: Callable[[int], None] | None = None,
+    stop_on_error: bool = True,
+):
+    """Advance ``n_frames`` frames with the jitted ``chunk`` (``make_chunk``),
+    ``frames_per_call`` at a time (the last call steps only the frames left).
+
+    allocate(state, extra_capacity) -> a list for ``state`` with that much
+    more room (its leading member axis too, when batched). on_output(out):
+    the host copy of each call's records (NumPy, leading axis: the frames
+    it advanced, up to the first with an error). explain(out, k): the
+    message for an error first seen at frame k of ``out`` (default: the
+    flags); with ``stop_on_error`` False errors are left in the state and
+    every frame is handed over. Returns (state, nbr, DriveStats,
+    extra_capacity).
+    """
+    stats = DriveStats()
+    while stats.frames < n_frames:
+        count = min(frames_per_call, n_frames - stats.frames)
+        tries = 0
+        while True:
+            t0 = time.perf_counter()
+            new, new_nbr, out = chunk(params, state, nbr, count)
+            out = jax.device_get(out)
+            stats.compute_s += time.perf_counter() - t0
+            if not overflowed(new_nbr):
+                break
+            tries += 1
+            if tries > max_reallocations:
+                raise SimulationError(
+                    f"the neighbour list kept overflowing near t = {time_of(state):.4g} s "
+                    f"after {tries - 1} reallocations (capacity {nbr.idx.shape[-1]}): "
+                    "particles are clustering; lower numerics.dt or raise "
+                    "numerics.capacity_multiplier"
+                )
+            extra_capacity += max(4, nbr.idx.shape[-1] // 4)
+            stats.reallocations += 1
+            nbr = allocate(state, extra_capacity)
+        out = _head(out, count)
+        errors = np.asarray(out["error"]).reshape(count, -1)
+        bad = np.nonzero(np.any(errors != 0, axis=1))[0] if stop_on_error else []
+        bad = np.asarray(bad, int)
+        keep = int(bad[0]) if bad.size else count
+        if on_output is not None and keep > 0:
+            on_output(_head(out, keep))
+        if bad.size:
+            k = int(bad[0])
+            message = explain(out, k) if explain else _flags_message(errors[k])
+            raise SimulationError(message)
+        state, nbr = new, new_nbr
+        stats.frames += count
+        if progress is not None:
+            progress(count)
+    return state, nbr, stats, extra_capacity
+
+
+def _head(tree, n: int):
+    """The first n entries of every leaf's leading axis."""
+    return jax.tree.map(lambda a: a[:n], tree)
+
+
+def _flags_message(errors) -> str:
+    flags = [repr(Error(int(e))) for e in np.atleast_1d(errors)]
+    bad = [k for k, e in enumerate(np.atleast_1d(errors)) if e]
+    return f"members {bad} raised {flags}"
+
+
+def frame_of(s: State, loads=None) -> io.Frame:
+    """The saved fields of a state (``io.Frame``). ``loads``: (F, N) of the
+    bodies averaged over the steps since the last frame (default: those of
+    the last step)."""
+    pt, b, br = s.particles, s.bodies, s.bearings
+    force, torque = loads if loads is not None else (s.force, s.torque)
+    return io.Frame(
+        x=pt.x,
+        v=pt.v,
+        p=pt.p,
+        n=pt.n,
+        step=s.step,
+        error=s.error,
+        error_step=s.error_step,
+        body_x=b.x,
+        body_q=b.q,
+        body_v=b.v,
+        body_omega=b.omega,
+        body_force=force,
+        body_torque=torque,
+        body_held=br.held,
+        body_failed_step=br.failed_step,
+        body_peak_uplift=br.peak_uplift,
+        body_peak_horizontal=br.peak_horizontal,
+        body_load=br.load,
+    )
+
+
+def _mean_loads(state: State, steps):
+    force, torque = steps
+    return frame_of(state, (force.mean(0), torque.mean(0)))
+
+
 @dataclasses.dataclass
 class Simulation:
-    """A configured scene ready to run. Build with ``Simulation.from_config``."""
+    """A configured scene ready to run. Build with ``Simulation.from_config``
+    (or ``from_run`` to continue a run file).
+
+    cfg: the case.  static, params, state, neighbours: ``build.build``'s.
+    particles: the host-side scene (tags, bodies, domain).  timing: dt,
+    frames, c.  nbr: the current list (None: allocated on the first run).
+    """
 
     cfg: Config
-    particles: scene.SceneParticles
-    params: fluid.FluidParams
-    neighbours: Neighbours
-    save_every: int  # steps per frame
-    n_frames: int  # frames from t = 0 to t_end
+    static: Static
+    params: Params
     state: State
+    neighbours: Neighbours
+    particles: object
+    timing: build.Timing
     nbr: NeighborList | None = None
     extra_capacity: int = 0
     reallocations: int = 0
     settled: bool = False
 
     @classmethod
-    def from_config(cls, cfg: Config) -> Simulation:
-        if cfg.numerics.dtype == "float64" and not jax.config.jax_enable_x64:
-            jax.config.update("jax_enable_x64", True)
-        sp = scene.build(cfg)
-        params = fluid.make_params(
-            cfg, sp.domain_lo, sp.domain_hi, sp.fluid_height, cfg.time.save_dt
+    def from_config(cls, cfg: Config, dt: float | None = None) -> Simulation:
+        """``build.build(cfg, dt)`` as a simulation."""
+        asm = build.build(cfg, dt)
+        return cls(
+            cfg,
+            asm.static,
+            asm.params,
+            asm.state,
+            asm.neighbours,
+            asm.scene,
+            asm.timing,
         )
-        if cfg.scene.hydrostatic_start:
-            sp = scene.hydrostatic_start(sp, cfg, params.c)
-        cutoff = max(params.re_density, params.re_gradient, params.re_laplacian)
-        neighbours = Neighbours(
-            cutoff=cutoff,
-            skin=cfg.numerics.skin * cfg.numerics.l0,
-            origin=sp.domain_lo,
-            box=sp.domain_hi - sp.domain_lo,
-            capacity_multiplier=cfg.numerics.capacity_multiplier,
-            rows=fluid.row_counts(sp.tag)[1],
-            builder=builder_for(cfg.numerics.neighbour_builder, len(sp.tag)),
-        )
-        save_every = round(cfg.time.save_dt / params.dt)
-        n_frames = round(cfg.time.t_end / cfg.time.save_dt)
-        supports = [(np.nan, np.nan)] * len(cfg.scene.bodies)
-        alpha = 1.0
-        if cfg.bridge.enabled:
-            b = cfg.bridge
-            supports.append((b.bearing_capacity, b.shear_capacity))
-            alpha = params.dt / (b.filter_time + params.dt)
-        state = fluid.initial_state(
-            sp,
-            sp.densities,
-            cfg.numerics.l0,
-            jnp.dtype(cfg.numerics.dtype),
-            supports,
-            cfg.physics.g,
-            alpha,
-        )
-        return cls(cfg, sp, params, neighbours, save_every, n_frames, state)
 
-    def restore(self, frame: dict, step: int) -> None:
-        """Continue from a saved frame (x, v, p, n arrays, and body_x, body_q,
-        body_v, body_omega, body_held, body_failed_step, body_peak_uplift,
-        body_peak_horizontal where there are bodies) taken at ``step``."""
-        dtype = self.state.particles.x.dtype
-        pt = dataclasses.replace(
-            self.state.particles,
-            **{k: jnp.asarray(frame[k], dtype) for k in ("x", "v", "p", "n")},
-        )
-        state = dataclasses.replace(
-            self.state, particles=pt, step=jnp.asarray(step, jnp.int32)
-        )
-        if "body_x" in frame:
-            b = state.bodies
-            b = dataclasses.replace(
-                b,
-                **{
-                    k: jnp.asarray(frame[f"body_{k}"], b.x.dtype)
-                    for k in ("x", "q", "v", "omega")
-                },
-            )
-            state = dataclasses.replace(state, bodies=b)
-        if "body_held" in frame:
-            br = state.bearings
-            br = dataclasses.replace(
-                br,
-                held=jnp.asarray(frame["body_held"], bool),
-                failed_step=jnp.asarray(frame["body_failed_step"], jnp.int32),
-                peak_uplift=jnp.asarray(frame["body_peak_uplift"], br.capacity.dtype),
-                peak_horizontal=jnp.asarray(
-                    frame["body_peak_horizontal"], br.capacity.dtype
-                ),
-                load=jnp.asarray(frame["body_load"], br.capacity.dtype),
-            )
-            state = dataclasses.replace(state, bearings=br)
-        self.state = state
-        self.nbr = None
+    @classmethod
+    def from_run(cls, path, overrides=()) -> Simulation:
+        """Continue the run file ``path`` from its last frame: its stored
+        configuration (with ``section.key=value`` ``overrides``, e.g. a
+        later ``time.t_end``) rebuilt, the state of that frame restored."""
+        with io.Run.open(path) as run:
+            cfg = run.config
+            if overrides:
+                data = config.to_dict(cfg)
+                for item in overrides:
+                    section, key, value = config.parse_override(item)
+                    data.setdefault(section, {})[key] = value
+                cfg = config.from_dict(data, name=data.pop("name", cfg.name))
+            if run.n_frames == 0:
+                raise io.RunFileError(f"{path} has no frame to restart from")
+            sim = cls.from_config(cfg)
+            if not np.array_equal(run.tag, sim.particles.tag):
+                raise io.RunFileError(
+                    f"{path}: its particles do not match its configuration"
+                )
+            sim.restore(run.frame(run.n_frames - 1))
+        return sim
+
+    @property
+    def dt(self) -> float:
+        return self.timing.dt
+
+    @property
+    def save_every(self) -> int:
+        return self.timing.save_every
+
+    @property
+    def n_frames(self) -> int:
+        return self.timing.n_frames
 
     @property
     def n_particles(self) -> int:
@@ -135,67 +361,96 @@ class Simulation:
         return int(self.state.step) // self.save_every
 
     def time_of(self, step) -> float:
-        return float(step) * self.params.dt
+        return float(step) * self.dt
 
-    def _chunk_fn(self):
-        if getattr(self, "_chunk", None) is None:
-            self._chunk = self._make_chunk()
-        return self._chunk
-
-    def _make_chunk(self):
-        step = fluid.make_step(self.params, self.neighbours, self.particles.tag)
-        neighbours, save_every, length = (
-            self.neighbours,
-            self.save_every,
-            self.cfg.time.frames_per_chunk,
+    def restore(self, frame: io.Frame) -> None:
+        """Continue from a saved frame (``io.Frame``, no leading axis)."""
+        s, dtype = self.state, self.state.particles.x.dtype
+        pt = s.particles.replace(
+            **{k: jnp.asarray(getattr(frame, k), dtype) for k in ("x", "v", "p", "n")}
         )
+        f = s.bodies.x.dtype
+        bodies = dataclasses.replace(
+            s.bodies,
+            **{
+                k: jnp.asarray(getattr(frame, f"body_{k}"), f)
+                for k in ("x", "q", "v", "omega")
+            },
+        )
+        br = s.bearings
+        bearings = dataclasses.replace(
+            br,
+            held=jnp.asarray(frame.body_held, bool),
+            failed_step=jnp.asarray(frame.body_failed_step, jnp.int32),
+            peak_uplift=jnp.asarray(frame.body_peak_uplift, f),
+            peak_horizontal=jnp.asarray(frame.body_peak_horizontal, f),
+            load=jnp.asarray(frame.body_load, f).reshape(br.load.shape),
+        )
+        self.state = s.replace(
+            particles=pt,
+            step=jnp.asarray(frame.step, jnp.int32),
+            bodies=bodies,
+            bearings=bearings,
+        )
+        self.nbr = None
+        self.settled = True
 
-        def one_step(carry, _):
-            state, nbr = step(*carry)
-            return (state, nbr), (state.force, state.torque)
+    def allocate(self, state: State, extra: int) -> NeighborList:
+        return self.neighbours.allocate(state.particles.x, extra)
 
-        def advance_frame(carry):
-            state, nbr = carry
-            nbr = neighbours.rebuild(state.particles.x, nbr)
-            carry, (force, torque) = lax.scan(
-                one_step, (state, nbr), None, length=save_every
+    def _chunk(self):
+        if getattr(self, "_chunk_fn", None) is None:
+            step = fluid.make_step(self.static, self.neighbours)
+            self._chunk_fn = jax.jit(
+                make_chunk(
+                    step,
+                    self.neighbours,
+                    self.cfg.time.frames_per_chunk,
+                    self.save_every,
+                    record_step=lambda s: (s.force, s.torque),
+                    record_frame=_mean_loads,
+                )
             )
-            return carry, (force.mean(0), torque.mean(0))
+        return self._chunk_fn
 
-        def chunk(state: State, nbr: NeighborList, count):
-            def skip(carry):
-                return carry, (carry[0].force, carry[0].torque)
-
-            def one(carry, k):
-                carry, loads = lax.cond(k < count, advance_frame, skip, carry)
-                frame = _frame(carry[0], loads=loads)
-                return carry, frame
-
-            (state, nbr), frames = lax.scan(one, (state, nbr), jnp.arange(length))
-            return state, nbr, frames
-
-        return jax.jit(chunk)
+    def _drive(self, chunk, params, n_frames, frames_per_call, **kw):
+        if self.nbr is None:
+            self.nbr = self.allocate(self.state, self.extra_capacity)
+        state, nbr, stats, self.extra_capacity = drive(
+            chunk,
+            params,
+            self.state,
+            self.nbr,
+            n_frames,
+            frames_per_call,
+            self.allocate,
+            extra_capacity=self.extra_capacity,
+            time_of=lambda s: self.time_of(s.step),
+            **kw,
+        )
+        self.reallocations += stats.reallocations
+        return state, nbr, stats
 
     def run(
         self,
-        on_frames: Callable[[Frame], None] | None = None,
+        on_frames: Callable[[io.Frame], None] | None = None,
         progress: bool = True,
     ) -> dict:
-        """Advance to t_end, handing each chunk's frames (host NumPy arrays,
-        leading axis F) to ``on_frames``. Returns run statistics."""
-        chunk = self._chunk_fn()
-        length = self.cfg.time.frames_per_chunk
+        """Advance to t_end, handing each chunk's frames (an ``io.Frame`` of
+        host NumPy arrays, leading axis F) to ``on_frames``. Returns run
+        statistics."""
         if self.nbr is None:
-            self.nbr = self.neighbours.allocate(
-                self.state.particles.x, self.extra_capacity
-            )
+            self.nbr = self.allocate(self.state, self.extra_capacity)
         if int(self.state.step) == 0 and self.cfg.time.settle > 0 and not self.settled:
             self.settle()
         if int(self.state.step) == 0:
-            pt = fluid.with_pressure(self.state.particles, self.nbr, self.params)
-            self.state = dataclasses.replace(self.state, particles=pt)
+            # jitted: run op by op, its hundred small programs compiled for 3 s
+            with_pressure = jax.jit(fluid.with_pressure, static_argnums=0)
+            pt = with_pressure(self.static, self.params, self.state.particles, self.nbr)
+            self.state = self.state.replace(particles=pt)
             if on_frames is not None:
-                on_frames(jax.device_get(_frame(self.state, 1)))
+                first = jax.device_get(frame_of(self.state))
+                on_frames(jax.tree.map(lambda a: np.asarray(a)[None], first))
         bar = None
         if progress:
             from tqdm import tqdm
@@ -203,51 +458,29 @@ class Simulation:
             bar = tqdm(
                 total=self.n_frames, initial=self.frame_index, unit="frame", leave=False
             )
-        t_compute, steps_done, t_start = 0.0, 0, time.perf_counter()
+        t_start, step0 = time.perf_counter(), int(self.state.step)
         try:
-            while self.frame_index < self.n_frames:
-                count = min(length, self.n_frames - self.frame_index)
-                tries = 0
-                while True:
-                    t0 = time.perf_counter()
-                    state, nbr, frames = chunk(self.state, self.nbr, count)
-                    frames = jax.device_get(frames)
-                    t_compute += time.perf_counter() - t0
-                    if not overflowed(nbr):
-                        break
-                    tries += 1
-                    if tries > 6:
-                        raise SimulationError(
-                            f"the neighbour list kept overflowing near t = "
-                            f"{self.time_of(self.state.step):.4g} s after {tries - 1} "
-                            f"reallocations (capacity {nbr.idx.shape[1]}): particles are "
-                            "clustering; lower numerics.dt or raise numerics.capacity_multiplier"
-                        )
-                    self.extra_capacity += max(4, self.nbr.idx.shape[1] // 4)
-                    self.reallocations += 1
-                    self.nbr = self.neighbours.allocate(
-                        self.state.particles.x, self.extra_capacity
-                    )
-                frames = {k: v[:count] for k, v in frames.items()}
-                bad = np.nonzero(frames["error"] != 0)[0]
-                keep = int(bad[0]) if bad.size else count
-                if on_frames is not None and keep > 0:
-                    on_frames({k: v[:keep] for k, v in frames.items()})
-                if bad.size:
-                    raise SimulationError(self._explain(frames, int(bad[0])))
-                steps_done += count * self.save_every
-                self.state, self.nbr = state, nbr
-                if bar is not None:
-                    bar.update(count)
+            self.state, self.nbr, stats = self._drive(
+                self._chunk(),
+                self.params,
+                self.n_frames - self.frame_index,
+                self.cfg.time.frames_per_chunk,
+                on_output=None
+                if on_frames is None
+                else lambda o: on_frames(o["frames"]),
+                explain=lambda o, k: self._explain(o["frames"], k),
+                progress=None if bar is None else bar.update,
+            )
         finally:
             if bar is not None:
                 bar.close()
         wall = time.perf_counter() - t_start
+        steps = int(self.state.step) - step0
         return {
-            "steps": steps_done,
+            "steps": steps,
             "wall_s": wall,
-            "compute_s": t_compute,
-            "particle_steps_per_s": self.n_particles * steps_done / wall
+            "compute_s": stats.compute_s,
+            "particle_steps_per_s": self.n_particles * steps / wall
             if wall > 0
             else 0.0,
             "reallocations": self.reallocations,
@@ -260,82 +493,95 @@ class Simulation:
         after each of which the fluid velocities lose ``time.settle_damping``
         of themselves, with every body held; then the clock, the bodies'
         bearings and their peak loads are reset to the initial ones. The
-        neighbour list is rebuilt every ``save_every`` steps as in a run."""
+        list is rebuilt every ``save_every`` steps as in a run, and an
+        overflow is re-run with a wider list by the same driver."""
         tm = self.cfg.time
-        n_frames = max(1, round(tm.settle / (self.save_every * self.params.dt)))
-        step = fluid.make_step(self.params, self.neighbours, self.particles.tag)
+        n_frames = max(1, round(tm.settle / (self.save_every * self.dt)))
         fluid_rows = jnp.asarray(self.particles.tag == Tag.FLUID)[:, None]
-        neighbours, save_every = self.neighbours, self.save_every
+        damping = tm.settle_damping
 
-        def frame_fn(state, nbr, damping):
-            def damped(carry, _):
-                state, nbr = step(*carry)
-                pt = state.particles
-                v = jnp.where(fluid_rows, pt.v * (1.0 - damping), pt.v)
-                return (
-                    dataclasses.replace(state, particles=dataclasses.replace(pt, v=v)),
-                    nbr,
-                ), None
+        def damped(params, state):
+            pt = state.particles
+            v = jnp.where(fluid_rows, pt.v * (1.0 - damping), pt.v)
+            return state.replace(particles=pt.replace(v=v))
 
-            nbr = neighbours.rebuild(state.particles.x, nbr)
-            return lax.scan(damped, (state, nbr), None, length=save_every)[0]
-
-        frame = jax.jit(frame_fn)
-
+        chunk = jax.jit(
+            make_chunk(
+                fluid.make_step(self.static, self.neighbours),
+                self.neighbours,
+                1,
+                self.save_every,
+                after_step=damped,
+            )
+        )
         start = self.state
         held = dataclasses.replace(
             start.bearings, held=jnp.ones_like(start.bearings.held)
         )
-        state, nbr = dataclasses.replace(start, bearings=held), self.nbr
-        for _ in range(n_frames):
-            state, nbr = frame(state, nbr, tm.settle_damping)
-            if overflowed(nbr):
-                self.extra_capacity += max(4, nbr.idx.shape[1] // 4)
-                self.reallocations += 1
-                nbr = self.neighbours.allocate(state.particles.x, self.extra_capacity)
-        if int(state.error):
-            raise SimulationError(
+        self.state = start.replace(bearings=held)
+
+        def unphysical(out, k):
+            flags = Error(int(np.asarray(out["error"])[k]))
+            return (
                 "the damped settling before t = 0 became unphysical "
-                f"(error flags {Error(int(state.error))!r}): lower the time step or time.settle_damping"
+                f"(error flags {flags!r}): lower the time step or time.settle_damping"
             )
-        self.state = dataclasses.replace(
-            state,
+
+        state, _, _ = self._drive(chunk, self.params, n_frames, 1, explain=unphysical)
+        self.state = state.replace(
             step=start.step,
             bearings=start.bearings,
             error_step=start.error_step,
             force=start.force,
             torque=start.torque,
         )
-        self.nbr = self.neighbours.allocate(self.state.particles.x, self.extra_capacity)
+        self.nbr = self.allocate(self.state, self.extra_capacity)
         self.settled = True
 
-    def run_to_arrays(self, progress: bool = False) -> tuple[Frame, dict]:
+    def run_to_arrays(self, progress: bool = False) -> tuple[dict, dict]:
         """Run to t_end keeping every frame in memory: returns (frames, stats),
-        frames with a leading axis F and a time axis ``t`` (s)."""
-        chunks: list[Frame] = []
+        frames a dict of the ``io.Frame`` fields with a leading axis F and a
+        time axis ``t`` (s)."""
+        chunks: list[io.Frame] = []
         stats = self.run(on_frames=chunks.append, progress=progress)
-        frames = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
-        frames["t"] = frames["step"] * self.params.dt
+        frames = jax.tree.map(lambda *a: np.concatenate(a), *chunks).as_dict()
+        frames["t"] = frames["step"] * self.dt
         return frames, stats
 
-    def _explain(self, frames: Frame, k: int) -> str:
+    def run_steps(self, n_steps: int) -> State:
+        """Advance ``n_steps`` from the current state one jitted step at a
+        time, the list rebuilt at each frame start as in ``run`` (the
+        reference that tests compare the chunked rollout with). The
+        simulation's own state is left as it was."""
+        step = jax.jit(fluid.make_step(self.static, self.neighbours))
+        rebuild = jax.jit(self.neighbours.rebuild)
+        state = self.state
+        nbr = self.nbr or self.allocate(state, self.extra_capacity)
+        for _ in range(n_steps):
+            if int(state.step) % self.save_every == 0:
+                nbr = rebuild(state.particles.x, nbr)
+            state, nbr = step(self.params, state, nbr)
+        return state
+
+    def _explain(self, frames: io.Frame, k: int) -> str:
         """Turn the error flags of frame k into advice."""
-        flags = Error(int(frames["error"][k]))
-        t = self.time_of(frames["error_step"][k])
-        p = self.params
-        courant, nu = p.courant, self.cfg.numerics
+        flags = Error(int(frames.error[k]))
+        t = self.time_of(frames.error_step[k])
+        l0, nu = self.static.l0, self.cfg.numerics
+        courant = self.timing.c * self.dt / l0
         if nu.dt > 0:
-            smaller = f"numerics.dt = {p.dt / 2:.3g}"
+            smaller = f"numerics.dt = {self.dt / 2:.3g}"
         else:
             smaller = f"numerics.courant = {nu.courant / 2:.3g}"
         advice = f"lower the time step (acoustic Courant c dt/l0 = {courant:.3g}; try {smaller})"
         if courant <= nu.max_courant:
             advice += (
                 f", lower the Mach number (physics.mach = {self.cfg.physics.mach}; dt follows) "
-                f"or refine (numerics.l0 = {p.l0:g} smaller)"
+                f"or refine (numerics.l0 = {l0:g} smaller)"
             )
-        v, x = frames["v"][k], frames["x"][k]
+        v, x = frames.v[k], frames.x[k]
         active = self.particles.tag != Tag.INACTIVE
+        runaway = float(self.params.runaway_speed)
         parts = []
         if flags & Error.NAN:
             parts.append("a position, velocity or pressure became NaN")
@@ -349,11 +595,11 @@ class Simulation:
             i = int(np.nanargmax(np.where(active, speed, 0)))
             parts.append(
                 f"particle {i} ({Tag(self.particles.tag[i]).name.lower()}) reached "
-                f"{speed[i]:.3g} m/s, over the runaway speed {p.runaway_speed:.3g} m/s "
-                f"(numerics.runaway_speed = {self.cfg.numerics.runaway_speed} u_max)"
+                f"{speed[i]:.3g} m/s, over the runaway speed {runaway:.3g} m/s "
+                f"(numerics.runaway_speed = {nu.runaway_speed} u_max)"
             )
         if flags & Error.ESCAPED:
-            lo, hi = np.asarray(p.domain_lo), np.asarray(p.domain_hi)
+            lo, hi = self.particles.domain_lo, self.particles.domain_hi
             out = np.nonzero(active & np.any((x < lo) | (x > hi), axis=1))[0]
             where = (
                 f"particle {out[0]} at {np.round(x[out[0]], 4).tolist()} m"
@@ -365,44 +611,7 @@ class Simulation:
                 "(raise scene.headroom if it is a real splash)"
             )
         return (
-            f"run stopped at t = {t:.4g} s (step {int(frames['error_step'][k])}): "
+            f"run stopped at t = {t:.4g} s (step {int(frames.error_step[k])}): "
             + "; ".join(parts)
             + f". To fix: {advice}."
         )
-
-
-def _frame(s: State, lead: int | None = None, loads=None) -> dict:
-    """The saved fields of a state, with a leading frame axis of ``lead``.
-    ``loads``: (F, N) of the bodies averaged over the steps since the last
-    frame (default: those of the last step)."""
-    pt = s.particles
-    out = {"x": pt.x, "v": pt.v, "p": pt.p, "n": pt.n, "step": s.step}
-    out.update(error=s.error, error_step=s.error_step)
-    b, br = s.bodies, s.bearings
-    out.update(body_x=b.x, body_q=b.q, body_v=b.v, body_omega=b.omega)
-    force, torque = loads if loads is not None else (s.force, s.torque)
-    out.update(body_force=force, body_torque=torque)
-    out.update(
-        body_held=br.held,
-        body_failed_step=br.failed_step,
-        body_peak_uplift=br.peak_uplift,
-        body_peak_horizontal=br.peak_horizontal,
-        body_load=br.load,
-    )
-    if lead is not None:
-        out = {k: jnp.broadcast_to(v, (lead, *jnp.shape(v))) for k, v in out.items()}
-    return out
-
-
-def run_steps(sim: Simulation, n_steps: int) -> State:
-    """Advance ``n_steps`` one jitted step at a time (reference for tests)."""
-    step = jax.jit(fluid.make_step(sim.params, sim.neighbours, sim.particles.tag))
-    state, nbr = sim.state, sim.nbr
-    if nbr is None:
-        nbr = sim.neighbours.allocate(state.particles.x, sim.extra_capacity)
-    rebuild = jax.jit(sim.neighbours.rebuild)
-    for _ in range(n_steps):
-        if int(state.step) % sim.save_every == 0:
-            nbr = rebuild(state.particles.x, nbr)
-        state, nbr = step(state, nbr)
-    return state

@@ -11,13 +11,12 @@ deeper ones are dropped because no fluid or wall particle can reach them.
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
 
 import numpy as np
 from scipy import ndimage
 
-from . import bridge
+from . import kernels
 from .config import Config, ConfigError
 from .state import Tag
 
@@ -51,14 +50,10 @@ class SceneParticles:
 def uniaxial_stiffness(dim: int, re_cells: float) -> float:
     """kappa = d(n/n0)/d(strain) for a lattice squeezed along the vertical axis:
     kappa = -(1/n0) sum_j w'(r) r_z^2 / r, with w of eq. (5), in lattice units."""
-    reach = math.ceil(re_cells)
-    n0 = s = 0.0
-    for offset in itertools.product(range(-reach, reach + 1), repeat=dim):
-        r = math.sqrt(sum(k * k for k in offset))
-        if r == 0 or r >= re_cells:
-            continue
-        n0 += re_cells / r + r / re_cells - 2.0
-        s += (-re_cells / r**2 + 1.0 / re_cells) * offset[-1] ** 2 / r
+    offsets = kernels.lattice_offsets(dim, re_cells)
+    r = np.sqrt(np.sum(offsets**2, axis=1))
+    n0 = sum(kernels.weight(r, re_cells).tolist(), 0.0)
+    s = sum((kernels.weight_slope(r, re_cells) * offsets[:, -1] ** 2 / r).tolist(), 0.0)
     return -s / n0
 
 
@@ -99,13 +94,16 @@ def _cells(size: float, l0: float, where: str) -> int:
     return n
 
 
-def build(cfg: Config) -> SceneParticles:
-    """All particles of ``cfg.scene`` (and ``cfg.bridge``) at spacing
-    ``cfg.numerics.l0``."""
+def build(cfg: Config, extra_bodies=(), extra_masses=()) -> SceneParticles:
+    """All particles of ``cfg.scene`` at spacing ``cfg.numerics.l0``.
+
+    extra_bodies: more rigid bodies after ``scene.bodies``, each a list of
+    boxes (their union), with their masses ``extra_masses`` (kg, per metre
+    in 2D), from which their densities follow: a scene generator's bodies
+    (the bridge deck of ``bridge.superstructure``; ``build.build`` expands
+    the bridge's water and piers into ``cfg`` before)."""
     shapes = [[b] for b in cfg.scene.bodies]  # each body a union of boxes
-    if cfg.bridge.enabled:
-        shapes.append(bridge.superstructure(cfg))
-    cfg = bridge.expand(cfg)
+    shapes += [list(boxes) for boxes in extra_bodies]
     s, l0 = cfg.scene, cfg.numerics.l0
     dim = s.dim
     wall_layers = cfg.numerics.wall_layers
@@ -156,13 +154,14 @@ def build(cfg: Config) -> SceneParticles:
     for k in range(len(shapes)):
         if not (body == k).any():
             what = f"scene.bodies[{k}]" if k < len(s.bodies) else "the bridge deck"
+            # (the only generator of extra bodies is the bridge)
             raise ConfigError(
                 f"{what} holds no particle at this l0: enlarge it or lower l0"
             )
     densities = [b.density for b in s.bodies]
-    if cfg.bridge.enabled:
-        count = int((body == len(s.bodies)).sum())
-        densities.append(bridge.superstructure_mass(cfg) / (count * l0**dim))
+    for k, mass in enumerate(extra_masses):
+        count = int((body == len(s.bodies) + k).sum())
+        densities.append(mass / (count * l0**dim))
     fluid &= body < 0
     if not fluid.any():
         raise ConfigError(

@@ -1,4 +1,4 @@
-"""Pytrees that carry a simulation: particle tags, error flags, particles, state.
+"""Pytrees that evolve in a simulation: particle tags, error flags, particles, state.
 
 Sizes are static: the particle count N and dimension d never change in a run.
 """
@@ -45,7 +45,8 @@ class Particles:
 
     x: (N, d) position, m.  v: (N, d) velocity, m/s.
     p: (N,) pressure, Pa (eq. 8).  n: (N,) number density (eq. 9, unitless).
-    tag: (N,) int8 ``Tag``.
+    tag: (N,) int8 ``Tag`` (state, not a constant: a particle may leave the
+    run as INACTIVE).
     """
 
     x: Array
@@ -54,35 +55,22 @@ class Particles:
     n: Array
     tag: Array
 
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class BodyParticles:
-    """Which particles make up the rigid bodies (constant during a run).
-
-    index: (M,) int32 rows of ``Particles``.  body: (M,) int32 body of each.
-    offset: (M, 3) body-frame position relative to the body's centre of mass, m.
-    mass: (M,) kg, rho_body l0^d.  inv_rho: (M,) 1 / rho_body, m^3/kg, which
-    turns the fluid's push -<grad P> into an acceleration (method.md section 3).
-    """
-
-    index: Array
-    body: Array
-    offset: Array
-    mass: Array
-    inv_rho: Array
+    def replace(self, **changes) -> Particles:
+        return dataclasses.replace(self, **changes)
 
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class State:
-    """Everything that changes from step to step.
+    """Everything that changes from step to step (the constants of a run are
+    in ``params.Params`` and ``params.Static``).
 
     step: () int32 number of steps taken since t = 0 (t = step * dt).
     error: () int32 ``Error`` flags, OR-ed over the steps.
     error_step: () int32 first step at which an error was raised (-1: none).
     rebuilds: () int32 neighbour-list rebuilds so far (diagnostic).
-    bodies: the B rigid bodies (B may be 0).  members: their particles.
+    bodies: position, orientation and velocities of the B rigid bodies (B
+    may be 0; what they are made of is ``Params.bodies``).
     force, torque: (B, 3) F and N of eqs. (13), (14) in the last step, N, N m.
     bearings: which bodies are still held, and their peak loads (16).
     """
@@ -93,7 +81,9 @@ class State:
     error_step: Array
     rebuilds: Array
     bodies: Bodies
-    members: BodyParticles
     force: Array
     torque: Array
     bearings: Bearings
+
+    def replace(self, **changes) -> State:
+        return dataclasses.replace(self, **changes)

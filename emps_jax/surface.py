@@ -186,27 +186,25 @@ class Walls:
         return out
 
     @classmethod
-    def from_run(cls, f) -> Walls | None:
-        """The tank of the open run file ``f`` (its configuration's
-        ``scene.tank``, rounded to whole cells as ``scene.build`` does),
-        checked against its wall particles: None when the first wall layer is
-        not found l0/2 outside each face."""
-        from .config import tomllib
+    def from_run(cls, run) -> Walls | None:
+        """The tank of a run (an ``io.Run``, an open run file or a path): its
+        configuration's ``scene.tank``, rounded to whole cells as
+        ``scene.build`` does, checked against its wall particles: None when
+        the configuration does not load or the first wall layer is not found
+        l0/2 outside each face."""
+        from . import io
         from .state import Tag
 
-        try:
-            scene = tomllib.loads(str(f.attrs["config"])).get("scene", {})
-            tank = [float(t) for t in scene["tank"]]
-        except (KeyError, TypeError, ValueError, tomllib.TOMLDecodeError):
-            return None
-        l0, dim = float(f.attrs["l0"]), int(f.attrs["dim"])
-        if len(tank) != dim or f["frames/x"].shape[0] == 0:
-            return None
-        walls = cls(
-            tuple(round(t / l0) * l0 for t in tank),
-            bool(scene.get("closed_top", False)),
-        )
-        x = f["frames/x"][0][f["particles/tag"][:] == Tag.WALL]
+        with io.reading(run) as run:
+            try:
+                scene = run.config.scene
+            except io.RunFileError:
+                return None
+            l0 = run.l0
+            if len(scene.tank) != run.dim or run.n_frames == 0:
+                return None
+            walls = cls(tuple(round(t / l0) * l0 for t in scene.tank), scene.closed_top)
+            x = run.frame(0).x[run.tag == Tag.WALL]
         for a, face, side, _ in walls.planes():
             if not np.any(np.abs(x[:, a] - (face - side * l0 / 2)) < 0.1 * l0):
                 return None
@@ -410,7 +408,7 @@ def reconstruct(
     level: iso-level of phi (default 1/2, see the module docstring), or
     ``"volume"`` for the level that encloses N l0^d. radius, spacing: kernel
     support and grid spacing in l0. bounds: fixed grid box (lo, hi) in m.
-    walls: the tank (``Walls``, e.g. ``Walls.from_run(f)``), or None to treat
+    walls: the tank (``Walls``, e.g. ``Walls.from_run(run)``), or None to treat
     walls like free surfaces. ``reconstruct(x, l0).measure()`` is the
     enclosed area or volume.
     """
@@ -438,9 +436,10 @@ def run_surfaces(
 ) -> list[dict]:
     """Reconstruct and write the free surface of frames of a run file.
 
-    frames: frame indices (default all).  out_dir: where the meshes go
-    (default ``surfaces/`` beside the run file): ``surface_<frame>.ply`` (3D) or
-    ``.vtk`` (2D, line cells), plus ``surfaces.h5`` and ``surfaces.xdmf``
+    run_path: the run file (or an ``io.Run``).  frames: frame indices
+    (default all).  out_dir: where the meshes go (default ``surfaces/``
+    beside the run file): ``surface_<frame>.ply`` (3D) or ``.vtk`` (2D,
+    line cells), plus ``surfaces.h5`` and ``surfaces.xdmf``
     (all frames, for ParaView). One grid box (the union over the frames) so the
     field compiles once. walls: mirror the fluid at the run's tank walls
     (``Walls.from_run``; skipped when they are not found). Returns one dict
@@ -450,18 +449,16 @@ def run_surfaces(
     from .selection import check_frames
     from .state import Tag
 
-    run_path = Path(run_path)
+    with io.reading(run_path) as run:
+        run_path = run.path
+        frames = list(range(run.n_frames)) if frames is None else list(frames)
+        frames = check_frames(frames, run.n_frames, run_path)
+        l0, dim = run.l0, run.dim
+        fluid = run.tag == Tag.FLUID
+        xs = {k: run.frame(k).x[fluid] for k in frames}
+        tank = Walls.from_run(run) if walls else None
+        times = {k: float(run.times[k]) for k in frames}
     out_dir = Path(out_dir) if out_dir is not None else run_path.parent / "surfaces"
-    with io.open_run(run_path) as f:
-        n_frames = f["frames/t"].shape[0]
-        frames = list(range(n_frames)) if frames is None else list(frames)
-        frames = check_frames(frames, n_frames, run_path)
-        l0 = float(f.attrs["l0"])
-        dim = int(f.attrs["dim"])
-        fluid = f["particles/tag"][:] == Tag.FLUID
-        xs = {k: f["frames/x"][k][fluid] for k in frames}
-        tank = Walls.from_run(f) if walls else None
-        times = {k: float(f["frames/t"][k]) for k in frames}
     if not fluid.any():
         raise ValueError(f"{run_path} has no fluid particles to make a surface of")
     allx = np.concatenate([x for x in xs.values()])

@@ -156,13 +156,11 @@ def write_xdmf(run_path) -> Path:
     beside the run file ``run_path``; adds ``frames/speed`` and the ``/xdmf``
     views to the run file (module docstring). Returns the path of ``RUN.xdmf``.
     Raises ``io.RunFileError`` for a file that is not a run."""
+    with io.Run(run_path) as run:  # the clear error for a missing or foreign file
+        n_frames, n, dim, t = run.n_frames, run.n_particles, run.dim, run.times
     run_path = Path(run_path)
-    io.open_run(run_path).close()  # the clear error for a missing or foreign file
     h5name = run_path.name
     with h5py.File(run_path, "a") as f:
-        n_frames = f["frames/t"].shape[0]
-        n = int(f["particles/tag"].shape[0])
-        dim = int(f.attrs["dim"])
         update_speed(f)
         if VIEWS in f:
             del f[VIEWS]
@@ -175,7 +173,6 @@ def write_xdmf(run_path) -> Path:
         for name in ("x", "p", "n"):
             _frame_views(f, f"frames/{name}", f"{VIEWS}/{name}", n_frames)
         _frame_views(f, SPEED, f"{VIEWS}/speed", n_frames)
-        t = f["frames/t"][:]
         root, coll = _document("particles")
         for k in range(n_frames):
             grid = _point_grid(

@@ -53,15 +53,17 @@ def state_run_file(path, case: str, sets, n_frames: int, edit=None):
         path,
         cfg,
         sim.particles.tag,
-        sim.params.dt,
+        sim.dt,
         sim.save_every,
         cfg.numerics.dtype,
-        sim.state.bodies,
+        sim.params.bodies,
         sim.particles.densities,
     )
     frames = []
     for k in range(n_frames):
-        fr = {key: np.array(v) for key, v in rollout._frame(sim.state).items()}
+        fr = {
+            key: np.array(v) for key, v in rollout.frame_of(sim.state).as_dict().items()
+        }
         fr["step"] = np.asarray(k * sim.save_every)
         if edit is not None:
             edit(k, fr, sim)

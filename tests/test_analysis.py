@@ -42,3 +42,19 @@ def test_rotation_angle_of_quaternions():
     print("angles", got)
     np.testing.assert_allclose(got, [0.0, 10.0, 45.0, 90.0], atol=1e-9)
     assert analysis.rotation_angle_deg(-q[1]) == pytest.approx(10.0)  # q ~ -q
+
+
+def test_datasets_of_the_repository_load():
+    mm = analysis.load_dataset("martin_moyce_1952_surge_front.csv")
+    assert analysis.data_path("martin_moyce_1952_surge_front.csv").parent.name == "data"
+    assert set(mm) == {"T", "Z"} and len(mm["T"]) == 15
+    assert mm["T"][0] == pytest.approx(0.41) and mm["Z"][-1] == pytest.approx(4.11)
+    assert np.all(np.diff(mm["T"]) > 0) and np.all(np.diff(mm["Z"]) > 0)
+    lob = analysis.load_dataset("lobovsky_2014_H300_sensor1.csv")
+    assert set(lob) == {"tau", "p_star"} and len(lob["tau"]) == 61
+    assert lob["p_star"].max() == pytest.approx(2.84, abs=0.05)  # the peak
+
+
+def test_missing_dataset_names_its_path():
+    with pytest.raises(FileNotFoundError, match=r"data[/\\]no_such_file\.csv"):
+        analysis.data_path("no_such_file.csv")

@@ -14,6 +14,7 @@ import pytest
 from scipy import stats
 
 from emps_jax import batch, config
+from emps_jax.rollout import SimulationError
 from emps_jax.state import Error, Tag
 
 # A small bridge_section_2d variant (under 1000 particles per member): the
@@ -76,11 +77,15 @@ def test_padding_is_parked_inside_the_domain_and_meets_no_active_particle(batche
         assert not np.any(pad[listed])
         pad_rows = idx[b][pad]
         assert not np.any(~pad[pad_rows[pad_rows < n]])
-    # deck, walls and dummies share their rows with the tallest member
+    # deck, walls and dummies share their rows with the tallest member: each
+    # member's own body rows, shifted by its padding, are the shared ones
     k = wb.body
-    mem = np.asarray(wb.states.members.index)
-    assert np.all(mem == mem[-1])
-    assert np.all(tag[:, mem[0]] == Tag.RIGID)
+    rows = np.asarray(wb.static.body_rows)
+    for b, sim in enumerate(wb.sims):
+        np.testing.assert_array_equal(
+            np.asarray(sim.static.body_rows) + wb.n_pad[b], rows
+        )
+    assert np.all(tag[:, rows] == Tag.RIGID)
     assert wb.states.bodies.x.shape[:1] == (8,) and k == 0
 
 
@@ -117,7 +122,7 @@ def test_each_member_checks_its_own_stale_list():
     in still water (h0 = h1): the flags are per member, and the run names
     them."""
     wb = batch.WaveBatch.build(small_case(), [0.08, 0.26])
-    with pytest.raises(RuntimeError, match="STALE_LIST"):
+    with pytest.raises(SimulationError, match="STALE_LIST"):
         wb.run(400, 400, rebuild="every", rebuild_every=400)
     wb = batch.WaveBatch.build(small_case(), [0.08, 0.26])
     out = wb.run(400, 400, rebuild="every", rebuild_every=400, stop_on_error=False)

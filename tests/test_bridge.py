@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from emps_jax import bearings, bridge, config, scene
+from emps_jax import bearings, bridge, config
 from emps_jax.config import ConfigError
 from emps_jax.rollout import Simulation
 from emps_jax.state import Tag
@@ -19,7 +19,7 @@ def section(*extra):
 def test_section_geometry_is_slab_over_girders_with_the_given_mass():
     cfg = section()
     b, l0 = cfg.bridge, cfg.numerics.l0
-    sp = scene.build(cfg)
+    sp = bridge.scene_of(cfg)[1]
     deck = sp.x[sp.body == 0]
     slab = round(b.deck_width / l0)
     web = round(b.girder_depth / l0) - b.flange_layers
@@ -63,7 +63,7 @@ def test_3d_bridge_has_a_pier_at_each_support(channel, n_piers, length):
     assert bridge.superstructure_mass(cfg) == pytest.approx(
         cfg.bridge.mass_per_length * length
     )
-    sp = scene.build(cfg)
+    sp = bridge.scene_of(cfg)[1]
     assert np.sum(sp.body == 0) > 0
 
 
@@ -80,17 +80,23 @@ def test_3d_bridge_has_a_pier_at_each_support(channel, n_piers, length):
     ],
 )
 def test_impossible_bridges_are_refused_by_name(override, words):
+    # unknown keys are refused by config.load, the rest by bridge.validate
     with pytest.raises(ConfigError, match=words.replace(".", r"\.")):
-        section(override)
+        bridge.validate(section(override))
 
 
 def test_bearing_rule_16_holds_until_uplift_exceeds_capacity_then_stays_failed():
-    b = bearings.Bearings.create([10.0, 10.0], [np.inf, 5.0], [True, True])
+    b = bearings.Bearings.create([True, True])
+    prm = bearings.BearingParams(
+        capacity=jnp.asarray([10.0, 10.0]),
+        shear_capacity=jnp.asarray([np.inf, 5.0]),
+        alpha=jnp.asarray(1.0),  # no filter
+    )
     loads = [(-3.0, 9.9), (0.0, 10.0), (0.0, 10.5), (0.0, 0.0)]
     held, failed = [], []
     for k, (fx, fz) in enumerate(loads):
         force = jnp.array([[fx, 0.0, fz], [6.0 * (k == 0), 0.0, 0.0]])
-        b = bearings.update(b, force, jnp.int32(k), dim=3)
+        b = bearings.update(b, prm, force, jnp.int32(k), dim=3)
         held.append(np.asarray(b.held).tolist())
         failed.append(np.asarray(b.failed_step).tolist())
     # body 0 fails on uplift at the third step (10.5 > 10), never before
@@ -126,11 +132,11 @@ def test_held_submerged_deck_carries_its_buoyancy():
     sim = Simulation.from_config(_submerged())
     frames, _ = sim.run_to_arrays()
     assert bool(frames["body_held"][-1, 0])  # never released
-    mass = float(sim.state.bodies.mass[0])
+    mass = float(sim.params.bodies.mass[0])
     g, rho = sim.cfg.physics.g, sim.cfg.physics.rho0
     fluid_force = frames["body_force"][:, 0, 1] + mass * g
     late = frames["t"] >= 0.2
-    volume = int(np.sum(sim.particles.body == 0)) * sim.params.l0**2
+    volume = int(np.sum(sim.particles.body == 0)) * sim.static.l0**2
     archimedes = rho * g * volume
     measured = float(fluid_force[late].mean())
     error = measured / archimedes - 1
@@ -159,18 +165,19 @@ def test_deck_fails_exactly_when_capacity_is_below_the_peak_uplift():
         "time.frames_per_chunk=10",
     )
     sim = Simulation.from_config(cfg)
-    start = sim.state
+    start, params = sim.state, sim.params
     sim.run(progress=False)
     peak = float(sim.state.bearings.peak_uplift[0])
-    weight = float(sim.state.bodies.mass[0]) * cfg.physics.g
+    weight = float(sim.params.bodies.mass[0]) * cfg.physics.g
     print(f"peak uplift of the held deck {peak:.4g} N/m = {peak / weight:+.3f} W")
     assert bool(sim.state.bearings.held[0])
     assert peak > -weight  # the wave did lift: F_v rose above the dead weight
     outcome = {}
     for factor in (0.999, 1.001):
         cap = peak - (1 - factor) * abs(peak)
-        br = dataclasses.replace(start.bearings, capacity=jnp.array([cap]))
-        sim.state, sim.nbr = dataclasses.replace(start, bearings=br), None
+        br = dataclasses.replace(params.bearings, capacity=jnp.array([cap]))
+        sim.params = params.replace(bearings=br)
+        sim.state, sim.nbr = start, None
         sim.run(progress=False)
         outcome[factor] = int(sim.state.bearings.failed_step[0])
     assert outcome[0.999] > 0  # F_d just below the peak: fails

@@ -1,8 +1,8 @@
 import pytest
 
 from emps_jax import config
+from emps_jax.build import timing
 from emps_jax.config import ConfigError
-from emps_jax.fluid import make_params
 from emps_jax.scene import build
 
 
@@ -60,7 +60,8 @@ def test_toml_round_trip_and_overrides():
             ["max[0]", "negative size"],
         ),
         (base(numerics={"dtype": "float16"}), ["numerics.dtype", "float16"]),
-        (base(numerics={"pair_layout": "soa"}), ["numerics.pair_layout", "soa"]),
+        # a retired key (config.RETIRED) is refused as unknown outside run files
+        (base(numerics={"pair_layout": "soa"}), ["numerics.pair_layout", "known keys"]),
         (base(numerics={"l0": "fine"}), ["numerics.l0", "number"]),
         (base(time={"save_dt": 2.0}), ["time.save_dt"]),
         (base(numerics={"l0": 0.5}), ["numerics.l0", "thinnest"]),
@@ -84,22 +85,19 @@ def test_time_step_guard():
     cfg = config.from_dict(base(numerics={"dt": 1e-3}))
     sp = build(cfg)
     with pytest.raises(ConfigError) as err:
-        make_params(cfg, sp.domain_lo, sp.domain_hi, sp.fluid_height, cfg.time.save_dt)
+        timing(cfg, sp.fluid_height)
     msg = str(err.value)
     assert "numerics.dt = 0.001" in msg and "Courant" in msg and "max_courant" in msg
     # the explicit, documented escape hatch for stability studies
     cfg = config.from_dict(base(numerics={"dt": 1e-3, "allow_unstable_dt": True}))
-    params = make_params(
-        cfg, sp.domain_lo, sp.domain_hi, sp.fluid_height, cfg.time.save_dt
-    )
-    assert params.courant > cfg.numerics.max_courant
+    tm = timing(cfg, sp.fluid_height)
+    l0 = cfg.numerics.l0
+    assert tm.c * tm.dt / l0 > cfg.numerics.max_courant  # acoustic Courant
     # automatic dt respects the Courant number and divides save_dt
     cfg = config.from_dict(base())
-    params = make_params(
-        cfg, sp.domain_lo, sp.domain_hi, sp.fluid_height, cfg.time.save_dt
-    )
-    assert params.courant <= cfg.numerics.courant + 1e-12
-    steps = cfg.time.save_dt / params.dt
+    tm = timing(cfg, sp.fluid_height)
+    assert tm.c * tm.dt / l0 <= cfg.numerics.courant + 1e-12
+    steps = cfg.time.save_dt / tm.dt
     assert abs(steps - round(steps)) < 1e-9
     # sound speed from Ma = 0.2 and u_max = 2 sqrt(g H) (eq. 10)
-    assert params.c == pytest.approx(2 * (9.81 * 0.1) ** 0.5 / 0.2)
+    assert tm.c == pytest.approx(2 * (9.81 * 0.1) ** 0.5 / 0.2)

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from emps_jax import bearings, config, rigid, scene
+from emps_jax import bearings, bridge, config
 from emps_jax import design as D
 
 # The small bridge_section_2d variant of experiments/design/common.py.
@@ -32,6 +32,28 @@ def section(*extra):
     return config.load("bridge_section_2d", [*SETS, *extra])
 
 
+def scene_of(cfg):
+    """The host particles of a bridge case (``bridge.scene_of``)."""
+    return bridge.scene_of(cfg)[1]
+
+
+def numpy_mass_properties(x, mass, l0):
+    """Reference in NumPy of a 2D body's (mass, com (3,), inertia (3, 3)):
+    point masses plus each particle's own m l0^2 / 6 about every axis, the
+    z-x and z-y products zeroed (a planar body rotates about z only)."""
+    x3 = np.zeros((len(x), 3))
+    x3[:, :2] = x
+    total = float(mass.sum())
+    com = (mass[:, None] * x3).sum(0) / total
+    r = x3 - com
+    inertia = np.einsum("m,mk,ij->ij", mass, r * r, np.eye(3)) - np.einsum(
+        "m,mi,mj->ij", mass, r, r
+    )
+    inertia += np.eye(3) * total * l0 * l0 / 6.0
+    inertia[2, :2] = inertia[:2, 2] = 0.0
+    return total, com, inertia
+
+
 @pytest.fixture(scope="module")
 def family_case():
     """The variant's lattice design at t = 0 (no stepping)."""
@@ -49,7 +71,7 @@ def impact_case():
 
 def test_geometry_map_reproduces_the_lattice_design(family_case):
     fam = family_case.family
-    sp = scene.build(family_case.cfg)
+    sp = scene_of(family_case.cfg)
     deck = sp.x[sp.body == fam.body]
     x = np.asarray(fam.positions(family_case.default))
     print("deck particles", len(x), "default", family_case.default.as_dict())
@@ -59,12 +81,13 @@ def test_geometry_map_reproduces_the_lattice_design(family_case):
     # puts them where scene.build does: the soffit one layer higher
     l0 = fam.l0
     up = section(f"bridge.clearance={fam.default.clearance + l0}")
-    moved = scene.build(up).x[scene.build(up).body == fam.body]
+    sp_up = scene_of(up)
+    moved = sp_up.x[sp_up.body == fam.body]
     mapped = fam.positions(family_case.default.replace(clearance=0.04 + l0))
     np.testing.assert_allclose(np.asarray(mapped), moved, atol=1e-12)
     # one more web layer: slab and flange where scene.build puts them
     deep = section(f"bridge.girder_depth={fam.default.girder_depth + l0}")
-    sp_deep = scene.build(deep)
+    sp_deep = scene_of(deep)
     x_deep = sp_deep.x[sp_deep.body == fam.body]
     mapped = np.asarray(
         fam.positions(family_case.default.replace(girder_depth=0.032 + l0))
@@ -96,31 +119,31 @@ def test_geometry_map_is_smooth_and_mass_properties_match_numpy(family_case):
     assert np.all((dz[fam.part == D.WEB] > 0) & (dz[fam.part == D.WEB] < 1))
     x1 = np.asarray(fam.positions(d1))
     total, com, inertia = fam.mass_properties(d1)
-    t_np, c_np, i_np = rigid.mass_properties(x1, fam.mass, fam.l0, 2)
-    i_np[2, :2] = i_np[:2, 2] = 0.0
+    t_np, c_np, i_np = numpy_mass_properties(x1, fam.mass, fam.l0)
     print("mass", float(total), "com", np.asarray(com), "I_zz", float(inertia[2, 2]))
     assert float(total) == pytest.approx(t_np, rel=1e-14)
     np.testing.assert_allclose(np.asarray(com), c_np, rtol=1e-13)
     np.testing.assert_allclose(np.asarray(inertia), i_np, rtol=1e-12, atol=1e-18)
-    # apply(): bodies and offsets as fluid.initial_state builds them
-    st0 = family_case.state
-    st = fam.apply(d0, st0)
+    # apply(): bodies and offsets as build.build makes them
+    prm0, st0 = family_case.params, family_case.state
+    prm, st = fam.apply(d0, prm0, st0)
     k = fam.body
     np.testing.assert_allclose(
         np.asarray(st.bodies.x), np.asarray(st0.bodies.x), atol=1e-13
     )
     np.testing.assert_allclose(
-        np.asarray(st.bodies.inertia),
-        np.asarray(st0.bodies.inertia),
+        np.asarray(prm.bodies.inertia),
+        np.asarray(prm0.bodies.inertia),
         rtol=1e-12,
         atol=1e-16,
     )
     np.testing.assert_allclose(
-        np.asarray(st.members.offset), np.asarray(st0.members.offset), atol=1e-13
+        np.asarray(prm.bodies.offset), np.asarray(prm0.bodies.offset), atol=1e-13
     )
-    st = fam.apply(d1, st0)
-    assert bool(st.bearings.held[k]) and np.isinf(float(st.bearings.capacity[k]))
-    rows = np.asarray(st.members.index)[fam.rows]
+    prm, st = fam.apply(d1, prm0, st0)
+    assert bool(st.bearings.held[k]) and np.isinf(float(prm.bearings.capacity[k]))
+    rows = np.asarray(family_case.static.body_rows)[fam.rows]
+    np.testing.assert_array_equal(rows, fam.particle_rows)
     np.testing.assert_allclose(np.asarray(st.particles.x)[rows], x1, atol=1e-15)
 
 
@@ -136,11 +159,14 @@ def test_objectives_bound_the_peak_and_filter_as_the_bearings_do():
     force = jnp.asarray(rng.normal(size=(30, 3)))
     start = jnp.asarray([0.0, -39.24, 0.0])
     mine = D.low_pass(force, 0.3, start)
-    b = bearings.Bearings.create(
-        [jnp.inf], [jnp.inf], [True], load=start[None], alpha=0.3
+    b = bearings.Bearings.create([True], load=start[None])
+    prm = bearings.BearingParams(
+        capacity=jnp.asarray([jnp.inf]),
+        shear_capacity=jnp.asarray([jnp.inf]),
+        alpha=jnp.asarray(0.3),
     )
     for k in range(30):
-        b = bearings.update(b, force[k][None], jnp.asarray(k), 2)
+        b = bearings.update(b, prm, force[k][None], jnp.asarray(k), 2)
         np.testing.assert_allclose(
             np.asarray(mine[k]), np.asarray(b.load[0]), rtol=1e-12, atol=1e-15
         )
@@ -152,10 +178,9 @@ def _fd(fwd, case, name, h):
     d0 = case.default
     plus = d0.replace(**{name: getattr(d0, name) + h})
     minus = d0.replace(**{name: getattr(d0, name) - h})
-    return (
-        float(fwd(plus, case.state, case.nbr)[0])
-        - float(fwd(minus, case.state, case.nbr)[0])
-    ) / (2 * h)
+    return (float(fwd(plus, *case.start)[0]) - float(fwd(minus, *case.start)[0])) / (
+        2 * h
+    )
 
 
 @pytest.fixture(scope="module")
@@ -164,9 +189,7 @@ def gradient(impact_case):
     case = impact_case
     setup = D.Setup.of(case, STEPS, CHUNK)
     t0 = time.perf_counter()
-    (value, aux), grad = D.value_and_grad(setup, OBJ)(
-        case.default, case.state, case.nbr
-    )
+    (value, aux), grad = D.value_and_grad(setup, OBJ)(case.default, *case.start)
     print(
         f"\nvalue_and_grad ({STEPS} steps, compile + run): {time.perf_counter() - t0:.1f} s"
     )
@@ -210,7 +233,7 @@ def test_jvp_equals_vjp_contraction(impact_case, gradient):
         overhang=jnp.asarray(0.2),
     )
     t0 = time.perf_counter()
-    v_jvp, tangent = D.directional(setup, OBJ)(case.default, u, case.state, case.nbr)
+    v_jvp, tangent = D.directional(setup, OBJ)(case.default, u, *case.start)
     contraction = sum(float(getattr(grad, k)) * float(getattr(u, k)) for k in D.FIELDS)
     print(
         f"\njvp {float(tangent):.12g}, vjp . u {contraction:.12g} "
@@ -224,9 +247,9 @@ def test_jvp_equals_vjp_contraction(impact_case, gradient):
 def test_checkpointing_changes_nothing(impact_case):
     case = impact_case
     short = D.Setup.of(case, 50, CHUNK, "step")
-    (v1, _), g1 = D.value_and_grad(short, OBJ)(case.default, case.state, case.nbr)
+    (v1, _), g1 = D.value_and_grad(short, OBJ)(case.default, *case.start)
     plain = dataclasses.replace(short, remat="none")
-    (v2, _), g2 = D.value_and_grad(plain, OBJ)(case.default, case.state, case.nbr)
+    (v2, _), g2 = D.value_and_grad(plain, OBJ)(case.default, *case.start)
     print(f"\nremat step: {float(g1.clearance):.12g}, none: {float(g2.clearance):.12g}")
     assert float(v2) == pytest.approx(float(v1), rel=1e-13)
     for k in D.FIELDS:

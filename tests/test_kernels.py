@@ -81,11 +81,6 @@ def test_operators_exact_in_bulk(dim):
     np.testing.assert_allclose(np.asarray(lap)[bulk, 0], 2 * dim, rtol=1e-10)
     np.testing.assert_allclose(np.asarray(lap)[bulk, 1:], 0, atol=1e-9)
 
-    # blocks of columns and one fused (N, K) pass give the column loop's numbers
-    for block in (3, kernels.FUSED):
-        other = kernels.pressure_gradient(xj, idx, tag, p, re, ref, l0, block=block)
-        np.testing.assert_allclose(other, grad, rtol=1e-12, atol=1e-9)
-
 
 def test_dummies_count_in_density_but_not_in_gradient():
     l0, re = 1.0, 2.1
@@ -107,30 +102,44 @@ def test_dummies_count_in_density_but_not_in_gradient():
     assert abs(float(g[centre, 1])) < 1e-12  # out of the dummies' reach: balanced
 
 
+def collision_impulse(x, idx, tag, v, distance, restitution, safe_r):
+    """Summed ``kernels.collision_term`` of every particle, (N, d) m/s
+    (unmasked), by one ``field_sum`` pass."""
+
+    def term(pr, v_i, v_j):
+        return kernels.collision_term(
+            pr, kernels.difference(v_j, v_i), distance, restitution
+        )
+
+    rows = idx.shape[0]
+    return kernels.field_sum(
+        term, x, v, tag, idx, rows, jnp.zeros_like(v[:rows]), safe_r
+    )
+
+
 def test_collision_stops_closing_pair_and_keeps_momentum():
     x = jnp.asarray([[0.0, 0.0], [0.8, 0.0]])
     v = jnp.asarray([[1.0, 0.0], [-1.0, 0.0]])
     idx = jnp.asarray([[1], [0]], jnp.int32)
     tag = jnp.zeros(2, jnp.int8)
-    v_new = v + kernels.collision_impulse(x, idx, tag, v, 0.85, 0.2, 1.0)
+    v_new = v + collision_impulse(x, idx, tag, v, 0.85, 0.2, 1.0)
     np.testing.assert_allclose(v_new.sum(0), 0.0, atol=1e-15)  # momentum
     np.testing.assert_allclose(v_new[:, 0], [-0.2, 0.2], rtol=1e-12)  # restitution 0.2
     # a separating pair, or one beyond the distance, is left alone
-    assert np.allclose(kernels.collision_impulse(x, idx, tag, -v, 0.85, 0.2, 1.0), 0)
-    assert np.allclose(
-        kernels.collision_impulse(x * 1.2, idx, tag, v, 0.85, 0.2, 1.0), 0
-    )
+    assert np.allclose(collision_impulse(x, idx, tag, -v, 0.85, 0.2, 1.0), 0)
+    assert np.allclose(collision_impulse(x * 1.2, idx, tag, v, 0.85, 0.2, 1.0), 0)
     # against a wall particle the fluid particle takes the whole impulse
     wall = jnp.asarray([0, 1], jnp.int8)
-    hit = kernels.collision_impulse(x, idx, wall, v.at[1].set(0.0), 0.85, 0.2, 1.0)
+    hit = collision_impulse(x, idx, wall, v.at[1].set(0.0), 0.85, 0.2, 1.0)
     np.testing.assert_allclose(hit[0, 0], -1.2, rtol=1e-12)
 
 
-def test_blocks_and_layout_change_no_derivative():
-    """Reverse-mode derivatives of a neighbour sum do not depend on how many
-    list columns a pass visits at once (``field_sum``'s block) nor on how it
-    holds vectors (``split``), on a jittered lattice with a wall layer and
-    list rows for fluid and walls only."""
+def test_fused_pass_has_the_derivatives_of_plain_sums(monkeypatch):
+    """Reverse-mode derivatives of a neighbour sum by the one fused pass
+    (``field_sum``: a variadic reduction with its own JVP rule,
+    ``kernels.sum_pairs``) equal those of the same pass summed with plain
+    ``jnp.sum``, on a jittered lattice with a wall layer and list rows for
+    fluid and walls only."""
     import jax
 
     l0, re = 1.0, 2.1
@@ -145,9 +154,9 @@ def test_blocks_and_layout_change_no_derivative():
     p = jnp.asarray(rng.uniform(0, 5, len(x)))
     w = jnp.asarray(rng.normal(size=(64, 2)))
 
-    def loss(xs, u, p, block, split):
-        n = kernels.number_density(xs, idx, tag, re, l0, 76, block, split)
-        g = kernels.pressure_gradient(xs, idx, tag, p, re, ref, l0, 64, block, split)
+    def loss(xs, u, p):
+        n = kernels.number_density(xs, idx, tag, re, l0, 76)
+        g = kernels.pressure_gradient(xs, idx, tag, p, re, ref, l0, 64)
 
         def term(pairs, u_i, u_j):
             du = kernels.difference(u_j, u_i)
@@ -155,21 +164,19 @@ def test_blocks_and_layout_change_no_derivative():
             hit = kernels.collision_term(pairs, du, 1.5 * l0, 0.2)
             return jax.tree.map(jnp.add, lap, hit)
 
-        lap = kernels.field_sum(
-            term, xs, u, tag, idx, 64, jnp.zeros((64, 2)), l0, block, split
-        )
+        lap = kernels.field_sum(term, xs, u, tag, idx, 64, jnp.zeros((64, 2)), l0)
         return jnp.sum(n**2) + jnp.sum(w * g * g) + jnp.sum(w * lap**2)
 
-    grads = [
-        jax.grad(loss, argnums=(0, 1, 2))(jnp.asarray(x), u, p, b, split)
-        for b in (1, 4, kernels.FUSED)
-        for split in (True, False)
-    ]
-    for other in grads[1:]:
-        for a, b in zip(grads[0], other, strict=True):
-            scale = float(jnp.max(jnp.abs(a)))
-            assert scale > 0.1
-            np.testing.assert_allclose(b, a, rtol=0, atol=1e-12 * scale)
+    args = (jnp.asarray(x), u, p)
+    fused = jax.grad(loss, argnums=(0, 1, 2))(*args)
+    monkeypatch.setattr(
+        kernels, "sum_pairs", lambda terms: tuple(jnp.sum(t, axis=1) for t in terms)
+    )
+    plain = jax.grad(loss, argnums=(0, 1, 2))(*args)
+    for a, b in zip(fused, plain, strict=True):
+        scale = float(jnp.max(jnp.abs(a)))
+        assert scale > 0.1
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12 * scale)
 
 
 def _stored_pair_arrays(fn, args, pairs: int) -> list[str]:
@@ -209,23 +216,26 @@ def test_predictor_and_gradient_passes_store_nothing_per_pair():
 
     cfg = config.load("dam_break_2d", ["numerics.l0=0.002", "numerics.dtype=float32"])
     sim = Simulation.from_config(cfg)
-    pt, p = sim.state.particles, sim.params
-    assert p.nu > 0 and p.collision_distance > 0  # both predictor terms on
+    pt, st, p = sim.state.particles, sim.static, sim.params
+    assert st.viscous and st.collision  # both predictor terms on
+    assert p.nu > 0 and p.collision_distance > 0
     nbr = sim.neighbours.allocate(pt.x)
     moving, _ = fluid.row_counts(np.asarray(pt.tag))
+    assert st.rows[0] == moving  # the rows predictor_sums visits
     pairs = moving * nbr.idx.shape[1]
     v = pt.v + 0.01
 
-    def predictor(x, v, idx, tag):
-        return fluid.predictor_sums(p, x, v, tag, idx, moving, kernels.FUSED, True)
+    # the physical numbers are arguments, as in the step
+    def predictor(params, x, v, idx, tag):
+        return fluid.predictor_sums(st, params, x, v, tag, idx)
 
-    def gradient(x, idx, tag, pr):
-        ref = p.ref_gradient
+    def gradient(params, x, idx, tag, pr):
+        ref = params.ref_gradient
         return kernels.pressure_gradient(
-            x, idx, tag, pr, p.re_gradient, ref, p.l0, moving, kernels.FUSED
+            x, idx, tag, pr, st.re_gradient, ref, st.l0, moving
         )
 
-    args = (pt.x, nbr.idx, pt.tag)
+    args = (p, pt.x, nbr.idx, pt.tag)
     assert pt.x.dtype == jnp.float32
-    assert _stored_pair_arrays(predictor, (pt.x, v, nbr.idx, pt.tag), pairs) == []
+    assert _stored_pair_arrays(predictor, (p, pt.x, v, nbr.idx, pt.tag), pairs) == []
     assert _stored_pair_arrays(gradient, args + (pt.x[:, 0] * 1e3,), pairs) == []

@@ -12,15 +12,39 @@ def box_particles(n, l0):
 
 
 def make_body(x, m, l0, dim, omega=(0.0, 0.0, 0.0), self_inertia=True):
-    mass, com, inertia = rigid.mass_properties(x, m, l0, dim, self_inertia)
-    return rigid.Bodies(
+    """(Bodies, BodyParams, com) of one body of particles x (M, dim) with
+    masses m; without ``self_inertia`` the body is its point masses alone
+    (the self term m l0^2 / 6 that ``rigid.mass_properties`` always adds
+    taken out again)."""
+    mass, com, inertia = rigid.mass_properties(x, m, l0, dim)
+    if not self_inertia:
+        inertia = inertia - jnp.eye(3) * mass * l0 * l0 / 6.0
+    com = np.asarray(com)
+    offset = np.zeros((len(x), 3))
+    offset[:, :dim] = x - com[:dim]
+    bodies = rigid.Bodies(
         x=jnp.asarray(com)[None],
         q=jnp.asarray([[1.0, 0, 0, 0]]),
         v=jnp.zeros((1, 3)),
         omega=jnp.asarray([omega]),
-        mass=jnp.asarray([mass]),
+    )
+    prm = rigid.BodyParams(
+        mass=jnp.asarray(mass)[None],
         inertia=jnp.asarray(inertia)[None],
-    ), com
+        offset=jnp.asarray(offset),
+        particle_mass=jnp.asarray(m),
+        inv_rho=jnp.ones(len(x)),
+    )
+    return bodies, prm, com
+
+
+def project(bodies, prm, body_id, v_old, v_hat, dt, planar, held=None):
+    """The whole passively-moving-solid step, (13)-(15): ``rigid.loads``
+    then ``rigid.move``. Returns (bodies at k+1, F, N, particle positions,
+    velocities)."""
+    force, torque = rigid.loads(bodies, prm, body_id, v_old, v_hat, dt, planar)
+    new, xp, vp = rigid.move(bodies, prm, force, torque, body_id, dt, held)
+    return new, force, torque, xp, vp
 
 
 def test_filled_box_gets_the_continuous_inertia():
@@ -29,6 +53,7 @@ def test_filled_box_gets_the_continuous_inertia():
     rho = 500.0
     m = np.full(len(x), rho * l0**3)
     mass, com, inertia = rigid.mass_properties(x, m, l0, 3)
+    mass, com, inertia = float(mass), np.asarray(com), np.asarray(inertia)
     a, b, c = (k * l0 for k in n)
     assert mass == pytest.approx(rho * a * b * c)
     np.testing.assert_allclose(com, [a / 2, b / 2, c / 2])
@@ -46,7 +71,7 @@ def test_projection_conserves_momentum_of_the_particles(self_inertia):
     l0 = 0.01
     x = box_particles((5, 3, 4), l0)
     m = rng.uniform(0.5, 1.5, len(x)) * 1e-3
-    bodies, com = make_body(
+    bodies, prm, com = make_body(
         x, m, l0, 3, omega=(0.3, -0.2, 0.5), self_inertia=self_inertia
     )
     r_rel = jnp.asarray(x - com)
@@ -55,20 +80,23 @@ def test_projection_conserves_momentum_of_the_particles(self_inertia):
     dt = 1e-4
     mi = jnp.asarray(m)
     ids = jnp.zeros(len(x), int)
-    new, force, torque, x_new, v_new = rigid.project(
-        bodies, ids, mi, r_rel, v_old, v_hat, dt, False
+    new, force, torque, x_new, v_new = project(
+        bodies, prm, ids, v_old, v_hat, dt, False
     )
     # linear momentum of the particles after the fluid step = the body's at k+1 (13), (11)
     p_hat = jnp.sum(mi[:, None] * v_hat, 0)
     np.testing.assert_allclose(jnp.sum(mi[:, None] * v_new, 0), p_hat, rtol=1e-12)
-    np.testing.assert_allclose(new.mass[0] * new.v[0], p_hat, rtol=1e-12)
+    np.testing.assert_allclose(prm.mass[0] * new.v[0], p_hat, rtol=1e-12)
 
     # angular momentum about the centre of mass (14), (12): the body gains what
     # the fluid step gave its particles
     def moment(arm, v):
         return jnp.sum(jnp.cross(arm, mi[:, None] * v), 0)
 
-    gained = new.angular_momentum[0] - bodies.angular_momentum[0]
+    gained = (
+        rigid.angular_momentum(new, prm.inertia)[0]
+        - rigid.angular_momentum(bodies, prm.inertia)[0]
+    )
     given = moment(r_rel, v_hat) - moment(r_rel, v_old)
     np.testing.assert_allclose(gained, given, rtol=1e-10, atol=1e-18)
     if not self_inertia:  # point masses: (15) hands back exactly that momentum
@@ -89,15 +117,14 @@ def test_free_fall():
     l0 = 0.01
     x = box_particles((3, 3), l0)
     m = np.full(len(x), 0.1)
-    bodies, com = make_body(x, m, l0, 2)
+    bodies, prm, com = make_body(x, m, l0, 2)
     g = jnp.asarray([0.0, -9.81, 0.0])
     dt, steps = 1e-3, 1000
-    r_rel = jnp.asarray(np.pad(x - com[:2], ((0, 0), (0, 1))))
-    ids, mi = jnp.zeros(len(x), int), jnp.asarray(m)
+    ids = jnp.zeros(len(x), int)
 
     def step(b, _):
-        v_old = jnp.broadcast_to(b.v[0], r_rel.shape)
-        b, *_ = rigid.project(b, ids, mi, r_rel, v_old, v_old + dt * g, dt, True)
+        v_old = jnp.broadcast_to(b.v[0], (len(x), 3))
+        b, *_ = project(b, prm, ids, v_old, v_old + dt * g, dt, True)
         return b, None
 
     final, _ = jax.lax.scan(step, bodies, None, length=steps)
@@ -118,24 +145,23 @@ def test_torque_free_asymmetric_body():
         q=jnp.asarray([[1.0, 0, 0, 0]]),
         v=jnp.zeros((1, 3)),
         omega=omega0[None],
+    )
+    prm = rigid.BodyParams(
         mass=jnp.ones(1),
         inertia=inertia[None],
+        offset=jnp.zeros((1, 3)),
+        particle_mass=jnp.zeros(1),
+        inv_rho=jnp.ones(1),
     )
     dt, steps = 1e-3, 10_000
-    empty = (
-        jnp.zeros(1, int),
-        jnp.zeros(1),
-        jnp.zeros((1, 3)),
-        jnp.zeros((1, 3)),
-        jnp.zeros((1, 3)),
-    )
+    empty = (jnp.zeros(1, int), jnp.zeros((1, 3)), jnp.zeros((1, 3)))
 
     def step(b, _):
-        b, *_ = rigid.project(b, *empty, dt, False)
+        b, *_ = project(b, prm, *empty, dt, False)
         return b, (b.q[0], b.omega[0])
 
     final, (qs, omegas) = jax.lax.scan(step, bodies, None, length=steps)
-    l0 = bodies.angular_momentum[0]
+    l0 = rigid.angular_momentum(bodies, prm.inertia)[0]
     ls = jax.vmap(lambda q, w: rigid.world_inertia(q, inertia) @ w)(qs, omegas)
     energy = jax.vmap(lambda q, w: 0.5 * w @ rigid.world_inertia(q, inertia) @ w)(
         qs, omegas

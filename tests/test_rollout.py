@@ -5,8 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from emps_jax import config
-from emps_jax.rollout import Simulation, SimulationError, run_steps
+from emps_jax import config, io
+from emps_jax.rollout import Simulation, SimulationError
 from emps_jax.state import Error
 
 TINY = [
@@ -31,7 +31,7 @@ def test_chunked_scan_equals_stepping_one_at_a_time():
     start = sim.state
     frames = collect(sim)
     ref = Simulation.from_config(sim.cfg)
-    state = run_steps(ref, int(sim.state.step))
+    state = ref.run_steps(int(sim.state.step))
     assert int(state.step) == int(sim.state.step) == 4 * sim.save_every
     np.testing.assert_allclose(
         np.asarray(state.particles.x),
@@ -66,8 +66,8 @@ def test_instability_stops_with_message_and_keeps_frames():
     msg = str(err.value)
     print(msg)
     assert "run stopped at t =" in msg and "try numerics.dt = 0.001" in msg
-    kept = np.concatenate([f["step"] for f in frames]) if frames else np.array([0])
-    assert np.all(np.concatenate([f["error"] for f in frames]) == 0)
+    kept = np.concatenate([f.step for f in frames]) if frames else np.array([0])
+    assert np.all(np.concatenate([f.error for f in frames]) == 0)
     assert kept[0] == 0  # the first frame was handed over before the error
 
 
@@ -87,11 +87,9 @@ def test_restore_continues_exactly():
     whole = tiny()
     out = collect(whole)
     part = tiny()
-    part.cfg = dataclasses.replace(part.cfg)
     first = collect(tiny("time.t_end=0.02"))
-    part.restore(
-        {k: first[k][-1] for k in ("x", "v", "p", "n")}, int(first["step"][-1])
-    )
+    last = {k: v[-1] for k, v in first.items() if k != "t"}
+    part.restore(io.Frame.from_dict(last))
     rest = collect(part)
     np.testing.assert_allclose(rest["x"][-1], out["x"][-1], rtol=0, atol=1e-10)
 
@@ -114,7 +112,7 @@ def test_body_without_fluid_falls_freely():
         )
     )
     frames = collect(sim)
-    t = frames["step"] * sim.params.dt
+    t = frames["step"] * sim.dt
     z = frames["body_x"][:, 0, 1]
     np.testing.assert_allclose(z - z[0], -0.5 * 9.81 * t**2, rtol=0, atol=1e-12)
     np.testing.assert_allclose(frames["body_v"][:, 0, 1], -9.81 * t, atol=1e-12)
@@ -128,7 +126,7 @@ def test_body_without_fluid_falls_freely():
         atol=1e-12,
     )
     # the force of (13) is the weight
-    mass = float(sim.state.bodies.mass[0])
+    mass = float(sim.params.bodies.mass[0])
     np.testing.assert_allclose(frames["body_force"][-1, 0, 1], -mass * 9.81, rtol=1e-12)
 
 
@@ -142,11 +140,12 @@ def test_skipping_dummy_and_wall_rows_changes_nothing_but_dummy_n():
 
     sim = tiny()
     nbr = sim.neighbours.allocate(sim.state.particles.x)
-    fast = jax.jit(fluid.make_step(sim.params, sim.neighbours, sim.particles.tag))
-    full = jax.jit(fluid.make_step(sim.params, sim.neighbours))
+    every_row = dataclasses.replace(sim.static, rows=None)
+    fast = jax.jit(fluid.make_step(sim.static, sim.neighbours))
+    full = jax.jit(fluid.make_step(every_row, sim.neighbours))
     a = b = (sim.state, nbr)
     for _ in range(20):
-        a, b = fast(*a), full(*b)
+        a, b = fast(sim.params, *a), full(sim.params, *b)
     moving, walls = fluid.row_counts(sim.particles.tag)
     assert moving < walls < sim.n_particles  # rows really were skipped
     # round-off: the row count changes the order of the reductions' sums
@@ -162,14 +161,14 @@ def test_skipping_dummy_and_wall_rows_changes_nothing_but_dummy_n():
     np.testing.assert_allclose(a[0].particles.n[~dummy], b[0].particles.n[~dummy])
     # with in-step rebuilds off (for vmap), the same while nothing moved skin/2;
     # many more steps on the same list raise the stale-list flag
-    fixed = jax.jit(fluid.make_step(sim.params, sim.neighbours, update_list=False))
+    fixed = jax.jit(fluid.make_step(every_row, sim.neighbours, update_list=False))
     c = (sim.state, nbr)
     for _ in range(20):
-        c = fixed(*c)
+        c = fixed(sim.params, *c)
     np.testing.assert_allclose(c[0].particles.x, b[0].particles.x, rtol=0, atol=1e-12)
     assert int(c[0].error) == 0
     for _ in range(400):
-        c = fixed(*c)
+        c = fixed(sim.params, *c)
     assert int(c[0].error) & int(Error.STALE_LIST)
 
 
@@ -187,3 +186,23 @@ def test_strip_builder_run_equals_jax_md_run():
     print(f"max velocity difference {err:.1e} of the largest speed")
     assert err < 1e-9
     np.testing.assert_allclose(fa["x"], fb["x"], rtol=0, atol=1e-12)
+
+
+def test_settling_with_an_overflowing_list_ends_where_a_large_list_ends():
+    """The settling is driven by the one host driver: a list too small for
+    the settling's packing is widened and the frame re-run from its start,
+    so the settled state equals that of a list large enough from the start
+    (it used to keep the state computed with the overflowed list)."""
+    sets = ["time.settle=0.02", "time.settle_damping=0.05"]
+    small = tiny(*sets)
+    nbr = small.allocate(small.state, 0)
+    small.nbr = nbr.set(idx=nbr.idx[:, :6], max_occupancy=6)
+    small.settle()
+    big = tiny(*sets)
+    big.extra_capacity = 40
+    big.settle()
+    assert small.reallocations >= 1 and big.reallocations == 0
+    np.testing.assert_allclose(
+        small.state.particles.x, big.state.particles.x, rtol=0, atol=1e-12
+    )
+    assert int(small.state.step) == 0 and int(small.state.error) == 0

@@ -3,6 +3,7 @@
 import xml.etree.ElementTree as ET
 
 import h5py
+import jax
 import meshio
 import numpy as np
 import pytest
@@ -59,7 +60,8 @@ def test_emps_run_writes_xdmf_after_an_error_stop(tmp_path, monkeypatch, capsys)
     """The error path of emps run: a run that stops after its first frame."""
 
     def stopped(self, on_frames, progress=False):
-        on_frames({k: np.array(v) for k, v in rollout._frame(self.state, 1).items()})
+        frame = rollout.frame_of(self.state)
+        on_frames(jax.tree.map(lambda a: np.asarray(a)[None], frame))
         raise rollout.SimulationError("stopped by the test")
 
     monkeypatch.setattr(rollout.Simulation, "run", stopped)
@@ -116,7 +118,9 @@ def test_xdmf_follows_appended_frames(tmp_path):
     path, sim = state_run_file(tmp_path / "run.h5", *BODY_CASE, 2, moving)
     xdmf.write_xdmf(path)
     n0 = 2
-    fr = {k: np.array(v) for k, v in rollout._frame(sim.state, lead=1).items()}
+    fr = {
+        k: np.asarray(v)[None] for k, v in rollout.frame_of(sim.state).as_dict().items()
+    }
     fr["step"] = np.array([n0 * sim.save_every])
     fr["v"] = fr["v"] + 0.5  # a known speed for the new frame
     writer = io.RunWriter.append(path)  # what emps run --restart does

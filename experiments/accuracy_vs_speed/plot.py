@@ -20,7 +20,6 @@ from matplotlib import ticker  # noqa: E402
 from emps_jax import analysis  # noqa: E402
 
 HERE = Path(__file__).parent
-DATA = Path(__file__).resolve().parents[2].parent / "shared/data"
 G, H = 9.81, 0.3  # gravity (the default physics.g), Lobovsky column height, m
 TITLES = {
     "mm": "Martin & Moyce front (RMS of Z, best shift <= 0.25)",
@@ -61,7 +60,7 @@ def rms_slow(r: dict, data: dict, seconds: float = 0.04) -> float:
 
 def main():
     results = json.loads((HERE / "results.json").read_text())
-    data = analysis.load_csv(DATA / "lobovsky_2014_H300_sensor1.csv")
+    data = analysis.load_dataset("lobovsky_2014_H300_sensor1.csv")
     for r in results.values():
         if r["study"] == "lobovsky" and "tau" in r:
             r["rms_40ms"] = rms_slow(r, data)
@@ -153,7 +152,7 @@ def main():
 def pressure_curves(results: dict) -> None:
     """p*(tau) at Lobovsky's sensor 1 for each run at default settings,
     against the experiment's mean curve (and its band where given)."""
-    data = analysis.load_csv(DATA / "lobovsky_2014_H300_sensor1.csv")
+    data = analysis.load_dataset("lobovsky_2014_H300_sensor1.csv")
     fig, ax = plt.subplots(figsize=(7, 3.6))
     ax.plot(
         data["tau"], data["p_star"], "k-", lw=1.6, label="Lobovsky et al. 2014, mean"

@@ -27,20 +27,17 @@ Errors:
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import time
 from pathlib import Path
 
 import numpy as np
 
-from emps_jax import analysis, config
+from emps_jax import analysis, config, validation
 from emps_jax.rollout import Simulation
 
 HERE = Path(__file__).parent
-ROOT = Path(__file__).resolve().parents[2]
-DATA = ROOT.parent / "shared/data"
-A = 0.05715  # Martin & Moyce column width, m
+A = validation.MARTIN_MOYCE_A  # Martin & Moyce column width, m
 H = 0.3  # Lobovsky column height, m
 SENSOR = (1.61, 0.003)
 
@@ -88,7 +85,7 @@ def timed(sim: Simulation, on_frames=None) -> dict:
         "particles": sim.n_particles,
         "steps": stats["steps"],
         "particle_steps_per_s": round(stats["particle_steps_per_s"]),
-        "dt": sim.params.dt,
+        "dt": sim.dt,
     }
 
 
@@ -109,16 +106,13 @@ def martin_moyce(run: dict) -> dict:
     tag, fronts, times = sim.particles.tag, [], []
 
     def on_frames(fr):
-        for k in range(len(fr["step"])):
-            fronts.append(analysis.surge_front(fr["x"][k], tag, l0) / A)
-            times.append(fr["step"][k] * sim.params.dt)
+        for k in range(len(fr.step)):
+            fronts.append(analysis.surge_front(fr.x[k], tag, l0) / A)
+            times.append(fr.step[k] * sim.dt)
 
     out = timed(sim, on_frames)
-    data = analysis.load_csv(DATA / "martin_moyce_1952_surge_front.csv")
     t_nd = np.asarray(times) * np.sqrt(2 * cfg.physics.g / A)
-    plain, shifted, shift = analysis.rms_with_shift(
-        t_nd, np.asarray(fronts), data["T"], data["Z"], 0.25
-    )
+    plain, shifted, shift = validation.martin_moyce_errors(t_nd, fronts, 0.25)
     return out | {
         "error": shifted,
         "error_name": "RMS Z, shifted",
@@ -138,18 +132,18 @@ def lobovsky(run: dict) -> dict:
     tag, probe, times = sim.particles.tag, [], []
 
     def on_frames(fr):
-        for k in range(len(fr["step"])):
+        for k in range(len(fr.step)):
             probe.append(
-                analysis.probe_pressure(fr["x"][k], tag, fr["p"][k], SENSOR, 1.5 * l0)
+                analysis.probe_pressure(fr.x[k], tag, fr.p[k], SENSOR, 1.5 * l0)
             )
-            times.append(fr["step"][k] * sim.params.dt)
+            times.append(fr.step[k] * sim.dt)
 
     out = timed(sim, on_frames)
     g, rho = cfg.physics.g, cfg.physics.rho0
     width = max(1, round(0.010 / cfg.time.save_dt))
     p_star = analysis.running_mean(np.asarray(probe), width) / (rho * g * H)
     tau = np.asarray(times) * np.sqrt(g / H)
-    data = analysis.load_csv(DATA / "lobovsky_2014_H300_sensor1.csv")
+    data = analysis.load_dataset("lobovsky_2014_H300_sensor1.csv")
     after = (data["tau"] >= 3.0) & (data["tau"] <= 6.6)
     rms = float(
         np.sqrt(
@@ -173,14 +167,11 @@ def lobovsky(run: dict) -> dict:
 
 
 def floating_box(run: dict) -> dict:
-    spec = importlib.util.spec_from_file_location(
-        "floating_box", ROOT / "experiments/floating_box/floating_box.py"
-    )
-    box = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(box)
     l0 = 0.06 / run["res"]
     t0 = time.perf_counter()
-    res = box.run([f"numerics.l0={l0}", f"numerics.dtype='{run['dtype']}'"])
+    res = validation.floating_box(
+        [f"numerics.l0={l0}", f"numerics.dtype='{run['dtype']}'"]
+    )
     wall = time.perf_counter() - t0
     return {
         "wall_s": round(wall, 2),

@@ -3,23 +3,18 @@ one process, so that this machine's drift (30 % within an hour) falls on
 both alike.
 
 The earlier commit's ``emps_jax`` is unpacked (``git archive``) under
-another name and imported beside the working tree's. Both step the same
-scene, built by the working tree (the dam breaks of ``profile.py`` at rest,
-float32): one step with the in-step list check inside a ``lax.scan`` of 10,
-and one forced neighbour rebuild. The table gives the best round and the
-median (best of 3 per round). ``--mid T``: from the state of a run to t = T s
-(stepped first by the working tree) instead of rest, where the flow has
-disordered the particles (the list is allocated at that state, so the scan
-of 10 rebuilds only if a particle moves half the skin within it).
+another name and imported beside the working tree's. Each package builds
+the same scene through its own public API (the dam breaks of ``profile.py``
+at rest, float32) and times one step with the in-step list check inside a
+``lax.scan`` of 10, and one forced neighbour rebuild. The table gives the
+best round and the median (best of 3 per round).
 
-    python experiments/bench/ab.py b21ddb9 --out experiments/bench/ab.json
-    python experiments/bench/ab.py 355022a --cases 2d_90k --mid 0.09 --out experiments/bench/ab_mid.json
+    python experiments/bench/ab.py 532d908 --out experiments/bench/ab.json
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import importlib
 import json
 import subprocess
@@ -30,9 +25,6 @@ from pathlib import Path
 import jax
 import numpy as np
 from jax import lax
-
-from emps_jax import config
-from emps_jax.rollout import Simulation
 
 sys.path.insert(0, str(Path(__file__).parent))
 from profile import CASES, A, timed_rounds  # noqa: E402  (this folder's profile.py)
@@ -59,52 +51,56 @@ def unpack(rev: str, into: Path) -> str:
     return name
 
 
-def same_fields(obj, cls):
-    """An instance of ``cls`` (a dataclass) with ``obj``'s values of its fields."""
-    return cls(**{f.name: getattr(obj, f.name) for f in dataclasses.fields(cls)})
+def old_api(name: str) -> bool:
+    """True for a package from before the redesign (FluidParams closed over
+    by make_step; steps are step(state, nbr))."""
+    return hasattr(importlib.import_module(f"{name}.fluid"), "FluidParams")
 
 
-def variants(name: str, sim: Simulation, tag: np.ndarray) -> dict:
-    """(step, rebuild) functions of package ``name`` for the scene of ``sim``."""
+def variants(name: str, case: str, sets: list[str]) -> dict:
+    """(function, args, steps) of one step in a ``lax.scan`` of 10 and of one
+    forced rebuild, for package ``name``'s own build of the scene."""
+    cfg = importlib.import_module(f"{name}.config").load(case, sets)
+    rollout = importlib.import_module(f"{name}.rollout")
     fluid = importlib.import_module(f"{name}.fluid")
-    neighbours = importlib.import_module(f"{name}.neighbours")
-    params = same_fields(sim.params, fluid.FluidParams)
-    nb = same_fields(sim.neighbours, neighbours.Neighbours)
+    sim = rollout.Simulation.from_config(cfg)
+    nb = sim.neighbours
     nbr = nb.allocate(sim.state.particles.x)
-    step = fluid.make_step(params, nb, tag, update_list=True)
+    if old_api(name):
+        step = fluid.make_step(sim.params, nb, np.asarray(sim.particles.tag))
 
-    def scan(s, n):
-        return lax.scan(lambda c, _: (step(*c), None), (s, n), None, length=10)[0]
+        def scan(s, n):
+            return lax.scan(lambda c, _: (step(*c), None), (s, n), None, length=10)[0]
 
+        args = (sim.state, nbr)
+    else:
+        step = fluid.make_step(sim.static, nb)
+
+        def scan(p, s, n):
+            body = lambda c, _: (step(p, *c), None)  # noqa: E731
+            return lax.scan(body, (s, n), None, length=10)[0]
+
+        args = (sim.params, sim.state, nbr)
     return {
-        "step": (jax.jit(scan), (sim.state, nbr), 10),
+        "step": (jax.jit(scan), args, 10),
         "rebuild": (jax.jit(nb.rebuild), (sim.state.particles.x, nbr), 1),
     }
 
 
-def compare(case_name: str, names: list[str], rounds: int, mid: float) -> list[dict]:
-    case, res, tank, block_set = CASES[case_name]
+def compare(case_name: str, names: list[str], rounds: int) -> list[dict]:
+    case, res, tank, extra = CASES[case_name]
     sets = [f"numerics.l0={A / res}", "numerics.dtype=float32", f"scene.tank={tank}"]
-    if mid > 0:  # frames every ~5 ms up to t = mid
-        sets += [
-            f"time.t_end={mid}",
-            f"time.save_dt={mid / max(1, round(mid / 0.005))}",
-        ]
-    sim = Simulation.from_config(
-        config.load(case, sets + ([block_set] if block_set else []))
-    )
-    if mid > 0:
-        sim.run(progress=False)
-    tag = np.asarray(sim.state.particles.tag)
-    fns = {(n, k): v for n in names for k, v in variants(n, sim, tag).items()}
+    sets += [extra] if extra else []
+    fns = {(n, k): v for n in names for k, v in variants(n, case, sets).items()}
+    n_particles = int(fns[(names[-1], "rebuild")][1][0].shape[0])
     ms = timed_rounds(fns, rounds)
     rows = []
     for (name, what), v in ms.items():
         rows.append(
             {
                 "case": case_name,
-                "state": f"t = {mid} s" if mid > 0 else "rest",
-                "particles": len(tag),
+                "state": "rest",
+                "particles": n_particles,
                 "code": name,
                 "timed": what,
                 "best_ms": round(min(v), 2),
@@ -120,12 +116,11 @@ def main():
     ap.add_argument("rev", help="the earlier commit")
     ap.add_argument("--cases", nargs="+", default=list(CASES))
     ap.add_argument("--rounds", type=int, default=4)
-    ap.add_argument("--mid", type=float, default=0.0, help="time from t = MID s")
     ap.add_argument("--out", default=str(Path(__file__).parent / "ab.json"))
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         names = [unpack(args.rev, Path(tmp)), "emps_jax"]
-        rows = [r for c in args.cases for r in compare(c, names, args.rounds, args.mid)]
+        rows = [r for c in args.cases for r in compare(c, names, args.rounds)]
     out = Path(args.out)
     out.write_text(json.dumps({"rev": names[0][5:], "rows": rows}, indent=1))
     lines = [

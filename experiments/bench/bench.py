@@ -82,24 +82,26 @@ def one(
     overrides += [] if skin is None else [f"numerics.skin={skin}"]
     cfg = config.load(case, overrides)
     probe = Simulation.from_config(cfg)
-    save_dt = 50 * probe.params.dt if steps else 0.005
+    save_dt = 50 * probe.dt if steps else 0.005
     cfg = config.load(case, overrides + [f"time.save_dt={save_dt}"])
     sim = Simulation.from_config(cfg)
     per_chunk = 2 * sim.save_every
-    sim.n_frames = 2  # warm-up chunk: compile and the first frames
+    # warm-up chunk: compile and the first frames
+    sim.timing = sim.timing._replace(n_frames=2)
     t0 = time.perf_counter()
     sim.run(progress=False)
     compile_s = time.perf_counter() - t0
     r0 = int(sim.state.rebuilds)
     if steps:
-        sim.n_frames = 2 + 2 * max(1, steps // per_chunk)
+        n_frames = 2 + 2 * max(1, steps // per_chunk)
     else:
         t_end = 2.0 / (2 * cfg.physics.g / A) ** 0.5
-        sim.n_frames = 2 * round(t_end / save_dt / 2)
+        n_frames = 2 * round(t_end / save_dt / 2)
+    sim.timing = sim.timing._replace(n_frames=n_frames)
     stats = sim.run(progress=False)
     return {
         "case": case,
-        "dim": sim.params.dim,
+        "dim": sim.static.dim,
         "dtype": dtype,
         "a_over_l0": a_over_l0,
         "particles": sim.n_particles,

@@ -22,7 +22,7 @@ BODY = "scene.bodies=[{min=[0.2286,0.0],max=[0.24003,0.01143],density=800.0}]"
 def one(with_body: bool) -> dict:
     import jax
 
-    from emps_jax import config
+    from emps_jax import config, fluid, rollout
     from emps_jax.rollout import Simulation
 
     sets = [
@@ -34,14 +34,28 @@ def one(with_body: bool) -> dict:
     ] + ([BODY] if with_body else [])
     probe = Simulation.from_config(config.load("dam_break_2d", sets))
     sim = Simulation.from_config(
-        config.load("dam_break_2d", sets + [f"time.save_dt={50 * probe.params.dt}"])
+        config.load("dam_break_2d", sets + [f"time.save_dt={50 * probe.dt}"])
     )
-    sim.n_frames = 2
-    sim.run(progress=False)  # compile
-    chunk, best = sim._chunk_fn(), 1e9
+    sim.timing = sim.timing._replace(n_frames=2)
+    sim.run(progress=False)  # settles the start and allocates the list
+    # the chunk that Simulation.run calls: 2 frames, step loads recorded
+    chunk = jax.jit(
+        rollout.make_chunk(
+            fluid.make_step(sim.static, sim.neighbours),
+            sim.neighbours,
+            2,
+            sim.save_every,
+            record_step=lambda s: (s.force, s.torque),
+            record_frame=lambda s, steps: rollout.frame_of(
+                s, (steps[0].mean(0), steps[1].mean(0))
+            ),
+        )
+    )
+    jax.block_until_ready(chunk(sim.params, sim.state, sim.nbr, 2))  # compile
+    best = 1e9
     for _ in range(4):
         t0 = time.perf_counter()
-        state, nbr, _ = chunk(sim.state, sim.nbr, 2)
+        state, nbr, _ = chunk(sim.params, sim.state, sim.nbr, 2)
         jax.block_until_ready(state)
         best = min(best, time.perf_counter() - t0)
     steps = 2 * sim.save_every

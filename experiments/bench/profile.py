@@ -4,7 +4,8 @@ For the 2D (90 k) and 3D (100 k) dam breaks at rest, float32: the wall time of
 one neighbour rebuild with each builder (``strips``, ``jax-md``), of one step
 inside a ``lax.scan`` (without the in-step list check, and with it), and of
 each pass alone over the rows it needs (number density, pressure gradient,
-predictor = Laplacian + collision guard). Best of 5; the machine's timings
+predictor = Laplacian + collision guard), each one fused pass over the
+whole list (``kernels.field_sum``). Best of 5; the machine's timings
 drift by up to 30 % from run to run, so compare within one run.
 
     python experiments/bench/profile.py   # writes profile.json and profile.md
@@ -67,17 +68,6 @@ def timed_rounds(fns: dict, rounds: int) -> dict:
     return ms
 
 
-def predictor_pass(p, moving: int, block: int, split: bool = True):
-    """The step's predictor sums alone (``fluid.predictor_sums``: Laplacian
-    and collision guard over the first ``moving`` rows):
-    fn(x, v, idx, tag) -> {"lap", "hit"}."""
-
-    def predictor(x, v, idx, t):
-        return fluid.predictor_sums(p, x, v, t, idx, moving, block, split)
-
-    return predictor
-
-
 def profile(name: str) -> dict:
     case, res, tank, block = CASES[name]
     overrides = [
@@ -88,7 +78,7 @@ def profile(name: str) -> dict:
     sim = Simulation.from_config(
         config.load(case, overrides + ([block] if block else []))
     )
-    st, p = sim.state, sim.params
+    st, p, static = sim.state, sim.params, sim.static
     tag = np.asarray(st.particles.tag)
     moving, pressure = fluid.row_counts(tag)
     x, t = st.particles.x, st.particles.tag
@@ -106,23 +96,23 @@ def profile(name: str) -> dict:
     nbr = nb.allocate(x)
     row["list_width"] = int(nbr.idx.shape[1])
     for update in (False, True):
-        step = fluid.make_step(p, nb, tag, update_list=update)
+        step = fluid.make_step(static, nb, update_list=update)
 
-        def scan(s, n, step=step):
-            return lax.scan(lambda c, _: (step(*c), None), (s, n), None, length=20)[0]
+        def scan(prm, s, n, step=step):
+            return lax.scan(
+                lambda c, _: (step(prm, *c), None), (s, n), None, length=20
+            )[0]
 
         key = "step_ms_with_list_check" if update else "step_ms"
-        row[key] = round(best_ms(scan, st, nbr, reps=3, per=20), 2)
+        row[key] = round(best_ms(scan, p, st, nbr, reps=3, per=20), 2)
     idx = nbr.idx
-    block = fluid.pair_block(p.pair_block)  # as the step chooses
-    row["pair_block"] = "fused" if block >= kernels.FUSED else block
     v = st.particles.v + 0.01
     pr = jnp.abs(x[:, 0]) * 1e3
     # the list and the tags are arguments, not constants that XLA would fold
     row["density_ms"] = round(
         best_ms(
             lambda x, idx, t: kernels.number_density(
-                x, idx[:pressure], t, p.re_density, p.l0
+                x, idx, t, static.re_density, static.l0, pressure
             ),
             x,
             idx,
@@ -133,7 +123,7 @@ def profile(name: str) -> dict:
     row["gradient_ms"] = round(
         best_ms(
             lambda x, pr, idx, t: kernels.pressure_gradient(
-                x, idx, t, pr, p.re_gradient, p.ref_gradient, p.l0, moving, block
+                x, idx, t, pr, static.re_gradient, p.ref_gradient, static.l0, moving
             ),
             x,
             pr,
@@ -142,9 +132,18 @@ def profile(name: str) -> dict:
         ),
         2,
     )
-
-    predictor = predictor_pass(p, moving, block)
-    row["predictor_ms"] = round(best_ms(predictor, x, v, idx, t), 2)
+    # the step's predictor sums alone: Laplacian and collision guard over
+    # the moving rows (``static.rows``)
+    row["predictor_ms"] = round(
+        best_ms(
+            lambda x, v, idx, t: fluid.predictor_sums(static, p, x, v, t, idx),
+            x,
+            v,
+            idx,
+            t,
+        ),
+        2,
+    )
     return row
 
 
@@ -157,7 +156,6 @@ def main():
         ("moving", "moving rows"),
         ("with_pressure", "rows with a list"),
         ("list_width", "list width"),
-        ("pair_block", "columns per pass"),
         ("rebuild_ms_jax-md", "rebuild, jax-md, ms"),
         ("rebuild_ms_strips", "rebuild, strips, ms"),
         ("step_ms", "step, ms"),

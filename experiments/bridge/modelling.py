@@ -61,21 +61,21 @@ def one(overrides: list[str]) -> dict:
     wall = time.perf_counter() - t0
     br = sim.state.bearings
     load = frames["body_load"][:, -1, :]  # (F, 3) filtered, N/m
-    vert = sim.params.dim - 1
+    vert = sim.static.dim - 1
     failed = int(br.failed_step[-1])
     return {
         "particles": sim.n_particles,
         "steps": stats["steps"],
         "wall_s": round(wall, 1),
         "particle_steps_per_s": round(stats["particle_steps_per_s"]),
-        "weight_N_per_m": float(sim.state.bodies.mass[-1]) * cfg.physics.g,
+        "weight_N_per_m": float(sim.params.bodies.mass[-1]) * cfg.physics.g,
         "peak_uplift_N_per_m": float(br.peak_uplift[-1]),
         "peak_uplift_time_s": float(frames["t"][int(np.argmax(load[:, vert]))]),
         "peak_horizontal_N_per_m": float(br.peak_horizontal[-1]),
         # the mean F over each 10 ms between frames: a load a designer would
         # take, less sensitive to E-MPS pressure spikes than the 2 ms filter
         "peak_uplift_10ms_N_per_m": float(frames["body_force"][:, -1, vert].max()),
-        "failed_time_s": failed * sim.params.dt if failed >= 0 else None,
+        "failed_time_s": failed * sim.dt if failed >= 0 else None,
     }
 
 

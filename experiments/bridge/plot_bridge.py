@@ -16,34 +16,32 @@ import json
 from pathlib import Path
 
 import matplotlib
-import tomllib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from emps_jax import analysis, bridge, config, io  # noqa: E402
+from emps_jax import analysis, bridge, io  # noqa: E402
 from emps_jax.state import Tag  # noqa: E402
 
 
 def load(path):
-    with io.open_run(path) as f:
-        cfg = config.from_dict(tomllib.loads(str(f.attrs["config"])))
+    with io.Run.open(path) as run:
+        frames = [run.frame(k) for k in range(run.n_frames)]
         out = {
-            "cfg": cfg,
-            "t": f["frames/t"][:],
-            "tag": f["particles/tag"][:],
-            "l0": float(f.attrs["l0"]),
-            "dt": float(f.attrs["dt"]),
+            "cfg": run.config,
+            "t": run.times,
+            "tag": run.tag,
+            "l0": run.l0,
+            "dt": run.dt,
         }
-        b = f["bodies"]
+        b = run.bodies
         for k in ("force", "torque", "held", "x", "peak_uplift", "peak_horizontal"):
             out[k] = b[k][:, -1]  # the superstructure is the last body
         out["mass"] = float(b["mass"][-1])
         out["failed_time"] = float(b["failed_time"][-1])
-        out["x_all"] = f["frames/x"][:]
-        out["v_all"] = f["frames/v"][:]
-        out["p_all"] = f["frames/p"][:]
+    for name in ("x", "v", "p"):
+        out[f"{name}_all"] = np.stack([getattr(f, name) for f in frames])
     return out
 
 

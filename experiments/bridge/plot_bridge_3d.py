@@ -14,13 +14,12 @@ import json
 from pathlib import Path
 
 import matplotlib
-import tomllib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from emps_jax import config, io  # noqa: E402
+from emps_jax import io  # noqa: E402
 from emps_jax.state import Tag  # noqa: E402
 
 HERE = Path(__file__).parent
@@ -33,11 +32,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    with io.open_run(args.run) as f:
-        cfg = config.from_dict(tomllib.loads(str(f.attrs["config"])))
-        t = f["frames/t"][:]
-        tag = f["particles/tag"][:]
-        b = f["bodies"]
+    with io.Run.open(args.run) as run:
+        cfg, t, tag, b = run.config, run.times, run.tag, run.bodies
         force, held, bx = b["force"][:, -1], b["held"][:, -1], b["x"][:, -1]
         failed = float(b["failed_time"][-1])
         peak_up = float(b["peak_uplift"][-1, -1])
@@ -45,7 +41,7 @@ def main(argv=None):
         mass = float(b["mass"][-1])
         fail_k = int(np.argmax(~held)) if np.isfinite(failed) else len(t) - 1
         picks = sorted({max(0, fail_k - 3), fail_k + 2, len(t) - 1})
-        frames = {k: f["frames/x"][k] for k in picks}
+        frames = {k: run.frame(k).x for k in picks}
     weight = mass * cfg.physics.g
     rng = np.random.default_rng(0)
     fluid = np.nonzero(tag == Tag.FLUID)[0]

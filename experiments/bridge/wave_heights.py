@@ -40,7 +40,7 @@ def one(h0: float, overrides) -> dict:
     wall = time.perf_counter() - t0
     br = sim.state.bearings
     b, g = cfg.bridge, cfg.physics.g
-    weight = float(sim.state.bodies.mass[-1]) * g
+    weight = float(sim.params.bodies.mass[-1]) * g
     x_gauge = b.x - 0.1
     depth = max(
         analysis.gauge(x, v, sim.particles.tag, x_gauge, cfg.numerics.l0)[0]
@@ -54,11 +54,11 @@ def one(h0: float, overrides) -> dict:
         "max_depth_at_gauge_m": depth,
         "soffit_m": b.still_water + b.clearance,
         "weight_N_per_m": weight,
-        "capacity_N_per_m": float(br.capacity[-1]),
+        "capacity_N_per_m": float(sim.params.bearings.capacity[-1]),
         "peak_uplift_N_per_m": float(br.peak_uplift[-1]),
         "peak_horizontal_N_per_m": float(br.peak_horizontal[-1]),
         "failed": failed >= 0,
-        "failed_time_s": failed * sim.params.dt if failed >= 0 else None,
+        "failed_time_s": failed * sim.dt if failed >= 0 else None,
         "particles": sim.n_particles,
         "wall_s": wall,
     }

@@ -22,15 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from emps_jax import analysis, config
+from emps_jax import analysis, config, validation
 from emps_jax.rollout import Simulation
 
 HERE = Path(__file__).parent
-DATA = (
-    Path(__file__).resolve().parents[2].parent
-    / "shared/data/martin_moyce_1952_surge_front.csv"
-)
-A = 0.05715
+A = validation.MARTIN_MOYCE_A
 
 
 def front(case: str, a_over_l0: int, dtype: str) -> dict:
@@ -67,12 +63,10 @@ def main():
     ap.add_argument("--res", type=int, default=10, help="a / l0")
     ap.add_argument("--dtype", default="float32")
     args = ap.parse_args()
-    data = analysis.load_csv(DATA)
+    data = analysis.load_dataset(validation.MARTIN_MOYCE_CSV)
     runs = {d: front(f"dam_break_{d}", args.res, args.dtype) for d in ("2d", "3d")}
     for r in runs.values():
-        plain, shifted, shift = analysis.rms_with_shift(
-            np.asarray(r["T"]), np.asarray(r["Z"]), data["T"], data["Z"], 0.25
-        )
+        plain, shifted, shift = validation.martin_moyce_errors(r["T"], r["Z"], 0.25)
         r |= {"rms_no_shift": plain, "rms_shifted": shifted, "shift_T": shift}
     z2, z3 = (np.asarray(runs[d]["Z"]) for d in ("2d", "3d"))
     moving = np.asarray(runs["2d"]["T"]) <= data["T"].max()  # the data's range

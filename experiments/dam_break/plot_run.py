@@ -10,25 +10,24 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import tomllib
 
-from emps_jax import analysis, io
-
-DATA = (
-    Path(__file__).resolve().parents[2].parent
-    / "shared/data/martin_moyce_1952_surge_front.csv"
-)
+from emps_jax import analysis, io, validation
 
 
 def main(path: str) -> None:
-    with io.open_run(path) as f:
-        cfg = tomllib.loads(str(f.attrs["config"]))
-        a = cfg["scene"]["fluid"][0]["max"][0]
-        g = cfg["physics"]["g"]
-        l0 = float(f.attrs["l0"])
-        tag = f["particles/tag"][:]
-        t = f["frames/t"][:]
-        z = np.array([analysis.surge_front(x, tag, l0) for x in f["frames/x"]]) / a
+    with io.Run.open(path) as run:
+        cfg, l0, tag, t = run.config, run.l0, run.tag, run.times
+        a = cfg.scene.fluid[0].max[0]
+        z = (
+            np.array(
+                [
+                    analysis.surge_front(run.frame(k).x, tag, l0)
+                    for k in range(run.n_frames)
+                ]
+            )
+            / a
+        )
+    g = cfg.physics.g
     T = t * np.sqrt(2 * g / a)
     import matplotlib
 
@@ -36,13 +35,12 @@ def main(path: str) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5.5, 4), dpi=110)
-    if DATA.exists():
-        data = analysis.load_csv(DATA)
-        rms0, rms, shift = analysis.rms_with_shift(T, z, data["T"], data["Z"], 0.25)
-        print(
-            f"surge front: RMS |Z - Z_exp| = {rms0:.3f} (no shift), {rms:.3f} (shift {shift:.3f} in T)"
-        )
-        ax.plot(data["T"], data["Z"], "ko", label="Martin & Moyce 1952")
+    data = analysis.load_dataset(validation.MARTIN_MOYCE_CSV)
+    rms0, rms, shift = validation.martin_moyce_errors(T, z, 0.25)
+    print(
+        f"surge front: RMS |Z - Z_exp| = {rms0:.3f} (no shift), {rms:.3f} (shift {shift:.3f} in T)"
+    )
+    ax.plot(data["T"], data["Z"], "ko", label="Martin & Moyce 1952")
     ax.plot(T, z, label=f"E-MPS, a/l0 = {a / l0:.0f}")
     ax.set_xlabel("T = t sqrt(2g/a)")
     ax.set_ylabel("Z = x_front / a")

@@ -2,7 +2,8 @@
 
 Prints, per resolution, the RMS error of Z = x_front / a over the data's
 T = t sqrt(2 g / a), with no time shift and with the best shift of at most 0.25
-(the experiment's gate takes time to open), and saves Z(T) as a plot.
+(the experiment's gate takes time to open), and saves Z(T) as a plot
+(``emps_jax.validation.front_history`` and ``martin_moyce_errors``).
 
     python experiments/dam_break/validate.py [--resolutions 20 40 80] [--dtype float64]
 """
@@ -14,39 +15,9 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
-
-from emps_jax import analysis, config
-from emps_jax.rollout import Simulation
+from emps_jax import analysis, validation
 
 HERE = Path(__file__).parent
-DATA = (
-    Path(__file__).resolve().parents[2].parent
-    / "shared/data/martin_moyce_1952_surge_front.csv"
-)
-A = 0.05715
-
-
-def front_history(
-    a_over_l0: int, dtype: str, t_end: float = 0.2, save_dt: float = 0.0025
-):
-    """Run the dam break at a / l0 and return (T, Z, stats, sim)."""
-    l0 = A / a_over_l0
-    cfg = config.load(
-        "dam_break_2d",
-        [
-            f"numerics.l0={l0}",
-            f"numerics.dtype='{dtype}'",
-            f"time.t_end={t_end}",
-            f"time.save_dt={save_dt}",
-            "time.frames_per_chunk=10",
-        ],
-    )
-    sim = Simulation.from_config(cfg)
-    frames, stats = sim.run_to_arrays()
-    tag, xs, t = sim.particles.tag, frames["x"], frames["t"]
-    z = np.array([analysis.surge_front(x, tag, l0) for x in xs]) / A
-    return t * np.sqrt(2 * cfg.physics.g / A), z, stats, sim
 
 
 def main():
@@ -55,15 +26,13 @@ def main():
     ap.add_argument("--dtype", default="float64")
     ap.add_argument("--out", default=str(HERE))
     args = ap.parse_args()
-    data = analysis.load_csv(DATA)
+    data = analysis.load_dataset(validation.MARTIN_MOYCE_CSV)
     results, curves = [], {}
     for res in args.resolutions:
         t0 = time.perf_counter()
-        T, Z, stats, sim = front_history(res, args.dtype)
+        T, Z, stats, sim = validation.front_history(res, args.dtype)
         wall = time.perf_counter() - t0
-        rms0, rms_best, shift = analysis.rms_with_shift(
-            T, Z, data["T"], data["Z"], 0.25
-        )
+        rms0, rms_best, shift = validation.martin_moyce_errors(T, Z, 0.25)
         results.append(
             {
                 "a_over_l0": res,

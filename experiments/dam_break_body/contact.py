@@ -36,8 +36,8 @@ def closest_approach(overrides) -> dict:
         sim.run(on_frames=frames.append, progress=False)
     except SimulationError as e:
         error = str(e)
-    x = np.concatenate([f["x"] for f in frames])
-    t = np.concatenate([f["step"] for f in frames]) * sim.params.dt
+    x = np.concatenate([f.x for f in frames])
+    t = np.concatenate([f.step for f in frames]) * sim.dt
     tag, l0 = sim.particles.tag, cfg.numerics.l0
     walls = cKDTree(sim.particles.x[tag == Tag.WALL])
     body = tag == Tag.RIGID

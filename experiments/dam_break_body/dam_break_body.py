@@ -31,7 +31,7 @@ def main():
     sim = Simulation.from_config(cfg)
     frames, stats = sim.run_to_arrays()
     t, bx, bq = frames["t"], frames["body_x"][:, 0], frames["body_q"][:, 0]
-    if sim.params.dim == 2:
+    if sim.static.dim == 2:
         angle = 2 * np.degrees(np.arctan2(bq[:, 3], bq[:, 0]))  # about z
     else:  # the size of the rotation from the start, about any axis
         angle = analysis.rotation_angle_deg(bq)
@@ -55,7 +55,7 @@ def main():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    vert = sim.params.dim - 1
+    vert = sim.static.dim - 1
     fig, axes = plt.subplots(2, 1, figsize=(8, 4.5), dpi=110, sharex=True)
     for ax, k in zip(axes, (0, len(t) - 1), strict=True):
         x = frames["x"][k]

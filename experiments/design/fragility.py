@@ -104,10 +104,10 @@ def main() -> None:
     cfg = config.load("bridge_section_2d", [*common.SETS, *args.sets])
     heights = np.linspace(args.lo, args.hi, args.count)
     wb = batch.WaveBatch.build(cfg, heights)
-    n_steps = round(args.t_end / wb.params.dt)
+    n_steps = round(args.t_end / wb.dt)
     print(
         f"{args.count} members of N = {wb.n_particles}, {n_steps} steps "
-        f"(dt = {wb.params.dt:.4g} s)"
+        f"(dt = {wb.dt:.4g} s)"
     )
     t0 = time.perf_counter()
     result = wb.run(n_steps, 500)
@@ -129,7 +129,7 @@ def main() -> None:
         "case": [*common.SETS, *args.sets],
         "t_end_s": args.t_end,
         "steps": n_steps,
-        "dt_s": wb.params.dt,
+        "dt_s": wb.dt,
         "particles_padded": wb.n_particles,
         "signal": f"bearings' filtered load, filter_time = {cfg.bridge.filter_time} s",
         "capacity_median_W": args.median,

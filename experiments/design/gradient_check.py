@@ -47,20 +47,20 @@ def main() -> None:
     obj = D.Objective(temperature=args.temperature)
     d0 = case.default
     t0 = time.perf_counter()
-    (value, aux), grad = D.value_and_grad(setup, obj)(d0, case.state, case.nbr)
+    (value, aux), grad = D.value_and_grad(setup, obj)(d0, *case.start)
     t_grad = time.perf_counter() - t0
     assert not bool(aux["overflow"]) and int(aux["error"]) == 0, aux
     fwd = D.forward(setup, obj)
 
     def J(name, dp):
         d = d0.replace(**{name: getattr(d0, name) + dp})
-        return float(fwd(d, case.state, case.nbr)[0])
+        return float(fwd(d, *case.start)[0])
 
     out = {
         "case": common.SETS,
         "t_start_s": common.T_START,
         "steps": args.steps,
-        "dt_s": case.params.dt,
+        "dt_s": case.sim.dt,
         "particles": int(case.state.particles.x.shape[0]),
         "fluid_gap_at_start_l0": gap,
         "objective": f"smooth_peak_uplift (log-mean-exp of raw F_v, T = {args.temperature} W)",
@@ -73,7 +73,7 @@ def main() -> None:
     }
     t0 = time.perf_counter()
     case32 = case.as_dtype(jnp.float32)
-    (v32, aux32), g32 = D.value_and_grad(setup, obj)(d0, case32.state, case32.nbr)
+    (v32, aux32), g32 = D.value_and_grad(setup, obj)(d0, *case32.start)
     out["float32"] = {"value_N_per_m": float(v32), "time_s": time.perf_counter() - t0}
     micro = np.arange(-3, 4) * 1e-6
     macro = np.arange(-3, 4) * 1e-3

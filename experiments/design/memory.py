@@ -68,16 +68,17 @@ def main() -> None:
     args = ap.parse_args()
     case = common.case()
     obj = D.Objective(temperature=0.05)
-    state, nbr, d0 = case.state, case.nbr, case.default
+    d0 = case.default
+    start = (d0, *case.start)  # design, params, state, neighbour list
     direction = D.unit("clearance")
 
     def f_of(setup):
-        return lambda d, s, nb: D.objective(d, s, nb, setup, obj)[0]
+        return lambda d, prm, s, nb: D.objective(d, prm, s, nb, setup, obj)[0]
 
     rows = []
     base = D.Setup.of(case, args.steps, args.chunks[0], "none")
     rep = args.repeat
-    rows.append(measure("forward", f_of(base), (d0, state, nbr), repeat=rep))
+    rows.append(measure("forward", f_of(base), start, repeat=rep))
     for c in args.chunks:
         for remat in ("chunk", "step"):
             setup = D.Setup.of(case, args.steps, c, remat)
@@ -85,7 +86,7 @@ def main() -> None:
                 measure(
                     f"reverse, remat={remat}, C={c}",
                     jax.grad(f_of(setup)),
-                    (d0, state, nbr),
+                    start,
                     repeat=rep,
                 )
             )
@@ -93,8 +94,10 @@ def main() -> None:
     rows.append(
         measure(
             "forward mode (jvp, 1 direction)",
-            lambda d, s, nb: jax.jvp(lambda x: f(x, s, nb), (d,), (direction,)),
-            (d0, state, nbr),
+            lambda d, prm, s, nb: jax.jvp(
+                lambda x: f(x, prm, s, nb), (d,), (direction,)
+            ),
+            start,
             repeat=rep,
         )
     )
@@ -103,7 +106,7 @@ def main() -> None:
             measure(
                 "reverse, no checkpoints (compiled only)",
                 jax.grad(f_of(base)),
-                (d0, state, nbr),
+                start,
                 run=False,
             )
         )

@@ -56,8 +56,8 @@ def main() -> None:
         depth, overhang = z[0], z[1]
         return D.Design(girder_depth=depth, clearance=top - depth, overhang=overhang)
 
-    def f(z):
-        return D.objective(to_design(z), case.state, case.nbr, setup, obj)
+    def f(z, params0, state0, nbr0):
+        return D.objective(to_design(z), params0, state0, nbr0, setup, obj)
 
     vg = jax.jit(jax.value_and_grad(f, has_aux=True))
     z0 = jnp.asarray([float(d0.girder_depth), float(d0.overhang)])
@@ -67,7 +67,7 @@ def main() -> None:
     history = []
     for it in range(args.iterations + 1):
         t0 = time.perf_counter()
-        (value, aux), g = vg(z)
+        (value, aux), g = vg(z, *case.start)
         row = {
             "iteration": it,
             "girder_depth_m": float(z[0]),

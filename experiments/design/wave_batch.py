@@ -3,7 +3,7 @@
 The scene is the small bridge_section_2d variant of ``common.py`` (l0 = 8 mm,
 about 2 400 particles per member) from t = 0, with the deck held (bearing
 capacity inf). The batch (``emps_jax.batch.WaveBatch``) steps all members
-together with ``make_step(update_list=False)`` and a neighbour-list rebuild
+together with ``fluid.make_step(..., update_list=False)`` and a neighbour-list rebuild
 for all members when any member needs one (``rebuild="any"``), and also with
 a rebuild every ``--every`` steps (``rebuild="every"``); the separate runs are
 the ordinary solver (in-step jax-md updates) on each member's own, unpadded
@@ -55,12 +55,12 @@ def main() -> None:
         f"{args.count} members, N = {wb.n_particles} (own counts "
         f"{[s.n_particles for s in wb.sims]}), padding {wb.n_pad.tolist()} at "
         f"{wb.pad_spacing / cfg.numerics.l0:.2f} l0, list width {wb.nbr.idx.shape[-1]}, "
-        f"dt = {wb.params.dt:.4g} s; build {build_s:.1f} s"
+        f"dt = {wb.dt:.4g} s; build {build_s:.1f} s"
     )
     runs = {}
     for mode in ("any", "every"):
         wb.states = start
-        wb.allocate()
+        wb.nbr = wb.allocate(start, wb.extra_capacity)
         r = wb.run(
             args.steps,
             args.chunk,
@@ -117,7 +117,7 @@ def main() -> None:
         "case": common.SETS,
         "heights_m": heights.tolist(),
         "steps": args.steps,
-        "dt_s": wb.params.dt,
+        "dt_s": wb.dt,
         "particles_padded": wb.n_particles,
         "particles_own": [s.n_particles for s in wb.sims],
         "padding": wb.n_pad.tolist(),

@@ -33,11 +33,11 @@ import json
 from pathlib import Path
 
 import numpy as np
-from floating_box import far_from, far_levels  # this folder's
 
 from emps_jax import analysis, config
 from emps_jax.rollout import Simulation
 from emps_jax.state import Tag
+from emps_jax.validation import far_from, far_levels
 
 HERE = Path(__file__).parent
 

@@ -32,7 +32,6 @@ import numpy as np
 from PIL import Image
 
 from emps_jax import cli, io, render, surface
-from emps_jax.state import Tag
 
 HERE = Path(__file__).parent
 RESULTS = HERE / "results"
@@ -63,8 +62,8 @@ def run(case: str, sets: list[str], out: Path) -> tuple[Path, float]:
 
 def picture(run_path: Path, times, name: str, color: str, width_px: int = 760) -> dict:
     """Stack the frames nearest to ``times`` into results/<name>.png."""
-    with io.open_run(run_path) as f:
-        view = render.RunView(f, run_path)
+    with io.Run.open(run_path) as run:
+        view = render.RunView(run, run_path)
         frames = [int(np.argmin(np.abs(view.t - t))) for t in times]
         painter = render.Painter(
             view,
@@ -74,11 +73,10 @@ def picture(run_path: Path, times, name: str, color: str, width_px: int = 760) -
             width_px=width_px,
         )
         panels, areas = [], []
-        fluid = f["particles/tag"][:] == Tag.FLUID
         for k in frames:
             painter.draw(k)
             panels.append(painter.rgb())
-            x = f["frames/x"][k][fluid]
+            x = run.frame(k).x[view.fluid]
             target = len(x) * view.l0**2
             drawn = surface.reconstruct(x, view.l0, walls=view.tank_walls).measure()
             free = surface.reconstruct(x, view.l0).measure()

@@ -78,10 +78,10 @@ def one(res: int, courant: float, mach: float) -> dict:
         cfg.physics.rho0,
         cfg.numerics.l0,
     )
-    dim = sim.params.dim
-    x = np.concatenate([f["x"] for f in frames])
-    v = np.concatenate([f["v"] for f in frames])
-    p = np.concatenate([f["p"] for f in frames])
+    dim = sim.static.dim
+    x = np.concatenate([f.x for f in frames])
+    v = np.concatenate([f.v for f in frames])
+    p = np.concatenate([f.p for f in frames])
     e = np.array([energy(x[k], v[k], tag, g, rho0, l0, dim) for k in range(len(x))])
     fl = tag == Tag.FLUID
     late = p[len(p) // 2 :, fl]
@@ -99,7 +99,7 @@ def one(res: int, courant: float, mach: float) -> dict:
         "a_over_l0": res,
         "courant": courant,
         "mach": mach,
-        "dt": sim.params.dt,
+        "dt": sim.dt,
         "kind": kind,
         "energy_max_over_start": float(e.max() / e[0]),
         "p99_over_rho_g_H": p99 / scale,

@@ -1,33 +1,17 @@
-"""Whole-case checks against published data and exact solutions.
+"""Whole-case checks against published data and exact solutions
+(``emps_jax.validation``; the data are the repository's ``data/``).
 
 The coarse checks run in CI; ``-m slow`` runs the resolutions of the issue."""
 
-import sys
-from pathlib import Path
-
 import pytest
 
-sys.path.insert(
-    0, str(Path(__file__).resolve().parents[2] / "experiments" / "dam_break")
-)
-sys.path.insert(
-    0, str(Path(__file__).resolve().parents[2] / "experiments" / "hydrostatic")
-)
-
-from emps_jax import analysis  # noqa: E402
-
-
-def front_errors(res, shared_data):
-    import validate
-
-    data = analysis.load_csv(shared_data / "martin_moyce_1952_surge_front.csv")
-    T, Z, _, _ = validate.front_history(res, "float64")
-    return analysis.rms_with_shift(T, Z, data["T"], data["Z"], 0.25)
+from emps_jax import validation
 
 
 @pytest.mark.parametrize("res", [20, pytest.param(40, marks=pytest.mark.slow)])
-def test_dam_break_front_against_martin_moyce(res, shared_data):
-    rms0, rms, shift = front_errors(res, shared_data)
+def test_dam_break_front_against_martin_moyce(res):
+    T, Z, _, _ = validation.front_history(res, "float64")
+    rms0, rms, shift = validation.martin_moyce_errors(T, Z, 0.25)
     print(
         f"a/l0 = {res}: RMS |Z - Z_exp| = {rms0:.3f} unshifted, {rms:.3f} with shift {shift:.3f}"
     )
@@ -36,9 +20,7 @@ def test_dam_break_front_against_martin_moyce(res, shared_data):
 
 
 def test_hydrostatic_floor_pressure():
-    import hydrostatic
-
-    r = hydrostatic.run(["numerics.l0=0.005", "time.t_end=2.0"])
+    r = validation.hydrostatic(["numerics.l0=0.005", "time.t_end=2.0"])
     print({k: v for k, v in r.items() if not k.startswith("_")})
     assert abs(r["p_floor_error"]) <= 0.05
     # the fluid stays at rest over the 2 s (issue 2: under 2 % of sqrt(gH))
@@ -50,12 +32,7 @@ def test_floating_box_2d_draft_against_archimedes():
     # the stated resolution: box 20 l0 high, 2 s (about 2 min on 2 cores).
     # The draft moves by a few points between runs (heave left in the 2 s
     # window): -4.8 % here, -1.4 % in float32, -1.3 % at 10 l0
-    sys.path.insert(
-        0, str(Path(__file__).resolve().parents[2] / "experiments" / "floating_box")
-    )
-    import floating_box
-
-    r = floating_box.run()
+    r = validation.floating_box()
     print({k: v for k, v in r.items() if not k.startswith("_")})
     assert abs(r["draft_error"]) <= 0.05
     assert r["tilt_max_deg"] < 10  # upright: the draft is a draft

@@ -1,0 +1,99 @@
+"""The E-MPS step (``fluid.py``) against exact values: the equation of state
+(8) with the density (9), free fall of a lone particle, momentum of the
+P_i + P_j gradient (2), and params read at call time (no new compilation)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from emps_jax import config, fluid, kernels
+from emps_jax.rollout import Simulation
+from emps_jax.state import Tag
+
+
+def test_pressure_is_c2_times_the_density_excess_of_9_and_never_negative():
+    n0, rho0, c = 12.5, 1000.0, 20.0
+    n = jnp.asarray([n0, 1.01 * n0, 0.9 * n0, 1.01 * n0])
+    has = jnp.asarray([True, True, True, False])  # the last: a dummy
+    p = fluid.pressure(n, n0, rho0, c, has)
+    np.testing.assert_allclose(p, [0.0, c * c * rho0 * 0.01, 0.0, 0.0], rtol=1e-12)
+    assert float(fluid.density(1.01 * n0, n0, rho0)) == pytest.approx(1010.0)
+
+
+def lone_particle(*extra):
+    """One fluid particle high in an empty tank, out of every wall's reach."""
+    return Simulation.from_config(
+        config.from_dict(
+            {
+                "scene": {
+                    "tank": [0.3, 0.3],
+                    "fluid": [{"min": [0.14, 0.24], "max": [0.155, 0.255]}],
+                    "hydrostatic_start": False,
+                },
+                "physics": {"u_max": 2.0},
+                "numerics": {"l0": 0.01, "collision_distance": 0.0},
+                "time": {"t_end": 0.02, "save_dt": 0.01},
+                **dict(extra),
+            }
+        )
+    )
+
+
+def test_a_lone_particle_falls_as_the_predictor_corrector_says():
+    """u* = u + dt g, r* = r + dt u*: after k steps z = z0 - g dt^2 k(k+1)/2,
+    w = -g dt k, exactly (no neighbour, P = 0)."""
+    sim = lone_particle()
+    fl = np.asarray(sim.particles.tag) == Tag.FLUID
+    assert fl.sum() == 1
+    k = 30
+    state = sim.run_steps(k)
+    dt, g = sim.dt, sim.cfg.physics.g
+    z0 = sim.particles.x[fl, 1][0]
+    z = float(state.particles.x[fl, 1][0])
+    assert z == pytest.approx(z0 - g * dt * dt * k * (k + 1) / 2, rel=0, abs=1e-13)
+    assert float(state.particles.v[fl, 1][0]) == pytest.approx(-g * dt * k, abs=1e-13)
+    assert float(state.particles.p[fl][0]) == 0.0
+
+
+def test_params_are_read_at_call_time_without_a_new_compilation():
+    sim = lone_particle()
+    traces = []
+
+    def counted(params, state, nbr):
+        traces.append(1)
+        return step(params, state, nbr)
+
+    step = fluid.make_step(sim.static, sim.neighbours)
+    jitted = jax.jit(counted)
+    nbr = sim.allocate(sim.state, 0)
+    moon = sim.params.replace(gravity=sim.params.gravity / 6.0)
+    earth_v = jitted(sim.params, sim.state, nbr)[0].particles.v
+    moon_v = jitted(moon, sim.state, nbr)[0].particles.v
+    fl = np.asarray(sim.particles.tag) == Tag.FLUID
+    assert float(earth_v[fl, 1][0]) == pytest.approx(6 * float(moon_v[fl, 1][0]))
+    assert len(traces) == 1
+
+
+def test_the_p_i_plus_p_j_gradient_conserves_momentum():
+    """sum_i <grad P>_i = 0 over a cloud of fluid particles: the pair terms
+    of (2) with P_i + P_j are antisymmetric in i, j."""
+    rng = np.random.default_rng(3)
+    l0, re = 0.01, 0.021
+    x = (
+        np.stack(np.meshgrid(np.arange(8), np.arange(8)), -1).reshape(-1, 2) * l0
+    ).astype(float)
+    x = jnp.asarray(x + rng.uniform(-0.2, 0.2, x.shape) * l0)
+    n = x.shape[0]
+    d = jnp.sqrt(jnp.sum((x[:, None] - x[None]) ** 2, -1))
+    idx = jnp.where((d < re) & (d > 0), jnp.arange(n)[None], n)
+    idx = jnp.sort(idx, axis=1)
+    tag = jnp.zeros(n, jnp.int8)
+    p = jnp.asarray(rng.uniform(0, 500.0, n))
+    ref = kernels.lattice_reference(2, l0, re)
+    grad = kernels.pressure_gradient(x, idx, tag, p, re, ref, l0)
+    scale = float(jnp.max(jnp.abs(grad)))
+    total = np.asarray(jnp.sum(grad, axis=0))
+    print("largest |grad P|", scale, "sum over particles", total)
+    assert scale > 1e3
+    assert np.all(np.abs(total) < 1e-12 * scale * n)

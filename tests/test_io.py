@@ -1,0 +1,169 @@
+"""io.Run and io.Frame: a run file written by RunWriter reads back as written."""
+
+from types import SimpleNamespace
+
+import h5py
+import jax
+import numpy as np
+import pytest
+
+from emps_jax import config, io
+
+N, D, B, F = 6, 2, 2, 3
+DT, SAVE_EVERY = 1e-4, 10
+
+
+def frames(rng, n_frames=F, fail_at=1) -> io.Frame:
+    """``n_frames`` frames (leading axis) of random data; body 1 fails at
+    frame ``fail_at`` (step fail_at * SAVE_EVERY), body 0 stays held."""
+    step = np.arange(n_frames) * SAVE_EVERY
+    held = np.ones((n_frames, B), bool)
+    held[fail_at:, 1] = False
+    failed = np.where(held, -1, fail_at * SAVE_EVERY).astype(np.int32)
+    r = lambda *s: rng.normal(size=(n_frames, *s))  # noqa: E731
+    q = r(B, 4)
+    return io.Frame(
+        x=r(N, D),
+        v=r(N, D),
+        p=r(N),
+        n=r(N),
+        step=step,
+        error=np.zeros(n_frames, np.int32),
+        error_step=np.full(n_frames, -1, np.int32),
+        body_x=r(B, 3),
+        body_q=q / np.linalg.norm(q, axis=-1, keepdims=True),
+        body_v=r(B, 3),
+        body_omega=r(B, 3),
+        body_force=r(B, 3),
+        body_torque=r(B, 3),
+        body_held=held,
+        body_failed_step=failed,
+        body_peak_uplift=r(B),
+        body_peak_horizontal=r(B),
+        body_load=r(B, 3),
+    )
+
+
+def without_bodies(fr: io.Frame) -> dict:
+    """The dict of ``fr`` with B = 0 (a scene without bodies)."""
+    return {
+        k: (v[:, :0] if k.startswith("body_") else v) for k, v in fr.as_dict().items()
+    }
+
+
+def write(path, cfg, frames, bodies=True):
+    """A new run file of ``frames`` (a Frame or a dict); returns the tags."""
+    tag = np.array([0, 0, 0, 1, 2, 3], np.int8)
+    b = None
+    if bodies:
+        b = SimpleNamespace(
+            mass=np.array([2.0, 3.0]), inertia=np.stack([np.eye(3)] * B)
+        )
+    w = io.RunWriter.create(
+        path, cfg, tag, DT, SAVE_EVERY, "float64", b, [500.0, 600.0] if bodies else ()
+    )
+    w.write(frames)
+    w.close()
+    return tag
+
+
+def test_frame_is_a_pytree_with_dict_round_trip():
+    fr = frames(np.random.default_rng(0))
+    leaves = jax.tree_util.tree_leaves(fr)
+    assert len(leaves) == 18
+    assert list(fr.as_dict()) == [
+        "x", "v", "p", "n", "step", "error", "error_step", "body_x", "body_q",
+        "body_v", "body_omega", "body_force", "body_torque", "body_held",
+        "body_failed_step", "body_peak_uplift", "body_peak_horizontal", "body_load",
+    ]  # fmt: skip
+    again = io.Frame.from_dict(fr.as_dict())
+    assert all(
+        a is b for a, b in zip(leaves, jax.tree_util.tree_leaves(again), strict=True)
+    )
+    first = fr.take(2)
+    assert first.x.shape == (2, N, D) and first.body_q.shape == (2, B, 4)
+    np.testing.assert_array_equal(first.step, fr.step[:2])
+    doubled = jax.tree_util.tree_map(lambda a: 2 * a, fr)  # a pytree: jax maps it
+    assert isinstance(doubled, io.Frame)
+    np.testing.assert_array_equal(doubled.p, 2 * fr.p)
+    with pytest.raises(ValueError, match="missing: \\['body_load'\\]"):
+        io.Frame.from_dict({k: v for k, v in fr.as_dict().items() if k != "body_load"})
+
+
+def test_frames_round_trip_through_run_file(tmp_path):
+    cfg = config.load("dam_break_body_2d", ["numerics.l0=0.0057"])
+    fr = frames(np.random.default_rng(1))
+    path = tmp_path / "run.h5"
+    tag = write(path, cfg, fr.take(2))  # a Frame of two frames
+    w = io.RunWriter.append(path)  # then the third as a dict (a restart)
+    w.write({k: v[2:] for k, v in fr.as_dict().items()})
+    w.close()
+    with io.Run.open(path) as run:
+        assert run.config == cfg and isinstance(run.config, config.Config)
+        assert run.config_text == config.to_toml(cfg)
+        assert (run.dim, run.l0, run.dt, run.save_every) == (2, cfg.numerics.l0, DT, 10)
+        np.testing.assert_array_equal(run.tag, tag)
+        assert run.tag.dtype == np.int8 and run.n_particles == N
+        assert run.n_frames == F and run.last_step == (F - 1) * SAVE_EVERY
+        np.testing.assert_allclose(run.times, fr.step * DT)
+        assert run.probes == {}
+        np.testing.assert_array_equal(run.bodies["mass"], [2.0, 3.0])
+        np.testing.assert_array_equal(run.bodies["density"], [500.0, 600.0])
+        assert run.bodies["inertia"].shape == (B, 3, 3)
+        np.testing.assert_array_equal(run.bodies["failed_step"], [-1, SAVE_EVERY])
+        np.testing.assert_allclose(run.bodies["failed_time"], [np.nan, SAVE_EVERY * DT])
+        np.testing.assert_array_equal(run.bodies["force"], fr.body_force)
+        for k in range(F):
+            got = run.frame(k)
+            assert isinstance(got, io.Frame)
+            want = jax.tree_util.tree_map(lambda a, k=k: a[k], fr)
+            for name, value in want.as_dict().items():
+                np.testing.assert_array_equal(getattr(got, name), value, err_msg=name)
+        np.testing.assert_array_equal(run.frame(-1).x, fr.x[-1])
+        with pytest.raises(ValueError, match="valid frames are 0 to 2"):
+            run.frame(F)
+    assert not run.file.id.valid  # closed by the with block
+
+
+def test_run_without_bodies(tmp_path):
+    cfg = config.load("dam_break_2d", ["numerics.l0=0.0057"])
+    fr = frames(np.random.default_rng(2), n_frames=1)
+    write(tmp_path / "run.h5", cfg, without_bodies(fr), bodies=False)
+    run = io.Run(tmp_path / "run.h5")
+    try:
+        assert run.bodies == {} and run.n_frames == 1 and run.last_step == 0
+        got = run.frame(0)
+        assert got.body_x.shape == (0, 3) and got.body_q.shape == (0, 4)
+        assert got.body_held.shape == (0,) and got.body_held.dtype == bool
+        np.testing.assert_array_equal(got.x, fr.x[0])
+    finally:
+        run.close()
+
+
+def test_run_of_a_non_run_file_names_it(tmp_path):
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as f:
+        f["x"] = 1
+    with pytest.raises(io.RunFileError, match=f"{other}.*not an emps-jax run"):
+        io.Run.open(other)
+    text = tmp_path / "notes.h5"
+    text.write_text("not HDF5")
+    with pytest.raises(io.RunFileError, match=f"{text} is not an HDF5 file"):
+        io.Run(text)
+    with pytest.raises(io.RunFileError, match="no such run file: .*missing.h5"):
+        io.Run(tmp_path / "missing.h5")
+    with h5py.File(other) as f, pytest.raises(io.RunFileError, match="not an emps-jax"):
+        io.Run(f)  # an open file is checked too
+
+
+def test_unloadable_config_is_a_run_file_error(tmp_path):
+    cfg = config.load("dam_break_2d", ["numerics.l0=0.0057"])
+    fr = frames(np.random.default_rng(3), n_frames=1)
+    path = tmp_path / "run.h5"
+    write(path, cfg, without_bodies(fr), bodies=False)
+    with h5py.File(path, "a") as f:
+        f.attrs["config"] = "[numerics]\nno_such_key = 1\n"
+    with io.Run(path) as run:
+        assert run.n_frames == 1  # the frames still read
+        with pytest.raises(io.RunFileError, match=f"{path}.*no_such_key"):
+            _ = run.config
