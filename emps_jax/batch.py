@@ -85,10 +85,12 @@ def member_config(cfg: Config, h0: float, capacity: float) -> Config:
 def shared_step(cfgs) -> float:
     """The time step every member takes, s: the smallest of the members' own
     (``build.timing``: c (10) of each member from its own u_max), so that
-    one dt is stable for all."""
-    from .build import build
+    one dt is stable for all. From the configurations alone (no particles
+    built: the members are built once, with that dt)."""
+    from . import bridge, scene
+    from .build import timing
 
-    return min(build(c).timing.dt for c in cfgs)
+    return min(timing(c, scene.fluid_height(bridge.expand(c))).dt for c in cfgs)
 
 
 def padding_positions(

@@ -78,6 +78,11 @@ def hydrostatic_start(sp: SceneParticles, cfg: Config, c: float) -> SceneParticl
     return dataclasses.replace(sp, x=x)
 
 
+def fluid_height(cfg: Config) -> float:
+    """The tallest fluid column above the floor, m (H of u_max, eq. 10)."""
+    return float(max(b.max[-1] for b in cfg.scene.fluid))
+
+
 def _inside(centres: np.ndarray, b) -> np.ndarray:
     """Which lattice centres (..., d) lie strictly inside the box b."""
     return np.all(
@@ -185,7 +190,7 @@ def build(cfg: Config, extra_bodies=(), extra_masses=()) -> SceneParticles:
     domain_hi = np.array([h * l0 for h in hi], float)
     headroom = s.headroom if s.headroom > 0 else s.tank[-1]
     domain_hi[-1] = max(domain_hi[-1], inner[-1] * l0 + headroom)
-    height = max(b.max[-1] for b in s.fluid)
+    height = fluid_height(cfg)
     return SceneParticles(
         x, tag, domain_lo, domain_hi, float(height), ids, tuple(densities)
     )
