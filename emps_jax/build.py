@@ -155,6 +155,11 @@ def supports(cfg: Config, weight: np.ndarray, dt: float):
     return prm, held
 
 
+# div r of the free surface (``numerics.shifting_surface = 0``): DualSPHysics'
+# thresholds, about 3/4 of the full-support values 2 and 3
+SURFACE_DIVERGENCE = {2: 1.5, 3: 2.75}
+
+
 def make_params(cfg: Config, sp: scene.SceneParticles, tm: Timing, bodies, bearing):
     """The ``Params`` pytree of a scene: fluid numbers in the run's dtype."""
     nu, dim, l0 = cfg.numerics, cfg.scene.dim, cfg.numerics.l0
@@ -184,6 +189,9 @@ def make_params(cfg: Config, sp: scene.SceneParticles, tm: Timing, bodies, beari
         domain_hi=arr(sp.domain_hi),
         bodies=bodies,
         bearings=bearing,
+        diffusion=arr(nu.density_diffusion),
+        shifting=arr(nu.shifting),
+        surface=arr(nu.shifting_surface or SURFACE_DIVERGENCE[dim]),
     )
 
 
@@ -209,6 +217,7 @@ def initial_state(sp: scene.SceneParticles, com, held, load, dtype) -> State:
         force=jnp.zeros((len(held), 3), f64),
         torque=jnp.zeros((len(held), 3), f64),
         bearings=bearings.Bearings.create(held, f64, load=load),
+        pressure_force=jnp.zeros((len(held), 3), f64),
     )
 
 
@@ -248,6 +257,9 @@ def build(cfg: Config, dt: float | None = None) -> Assembly:
         body_rows=rows,
         body_of=body_of,
         n_bodies=len(weight),
+        continuity=nu.scheme == "stabilised",
+        diffusion=nu.scheme == "stabilised" and nu.density_diffusion > 0,
+        shifting=nu.scheme == "stabilised" and nu.shifting > 0,
     )
     neighbours = Neighbours(
         cutoff=static.cutoff,

@@ -39,6 +39,7 @@ def _run(args) -> int:
             cfg.numerics.dtype,
             sim.params.bodies,
             sim.particles.densities,
+            sim.probes,
         )
     dim, l0, c = sim.static.dim, sim.static.l0, sim.timing.c
     counts = ", ".join(f"{v} {k}" for k, v in sim.particles.counts.items())
@@ -49,7 +50,11 @@ def _run(args) -> int:
         f"{jax.default_backend()}"
     )
     try:
-        stats = sim.run(on_frames=writer.write, progress=not args.quiet)
+        stats = sim.run(
+            on_frames=writer.write,
+            progress=not args.quiet,
+            on_probes=writer.write_probes,
+        )
     except SimulationError as e:
         writer.close()
         commands.after_run(path)

@@ -71,6 +71,18 @@ class Numerics:
     re_gradient: float = 2.1  # r_e of the pressure gradient (2), in l0
     re_laplacian: float = 2.1  # r_e of the Laplacian (3), in l0
     pressure_density: str = "rho0"  # rho dividing grad P: rho0 | local (eq. 9)
+    # paper: n from (9) at every step, as Oochi et al.; stabilised: n carried
+    # by the continuity counterpart of (9) with the two remedies below
+    scheme: str = "paper"  # paper | stabilised
+    # delta of the density diffusion (Fourtakas et al. 2019, hydrostatic part
+    # removed; DualSPHysics' 0.1); stabilised only, 0: off
+    density_diffusion: float = 0.1
+    # A of the particle shifting (Lind et al. 2012, Skillen et al. 2013;
+    # DualSPHysics' 2); stabilised only, 0: off
+    shifting: float = 2.0
+    # div r below which a particle is at the free surface and is not shifted;
+    # 0: 1.5 in 2D, 2.75 in 3D (DualSPHysics' thresholds)
+    shifting_surface: float = 0.0
     dt: float = 0.0  # s; 0: from courant and the other limits
     courant: float = 0.2  # acoustic Courant number c dt / l0 when dt = 0
     max_courant: float = 0.5  # guard: larger c dt / l0 is refused
@@ -138,9 +150,24 @@ class Bridge:
 
 
 @dataclasses.dataclass(frozen=True)
+class Probe:
+    """A pressure sensor (``[[output.probes]]``): the mean pressure of the
+    fluid and wall particles within ``radius`` of ``point``, Pa (0: dry)."""
+
+    point: tuple[float, ...]
+    radius: float = 0.0  # m; 0: 1.5 l0
+    name: str = ""  # "": probe<k>
+
+
+@dataclasses.dataclass(frozen=True)
 class Output:
     dir: str = "runs/out"
     plot: bool = True  # write snapshot.png at the end of a run
+    # pressure sensors, recorded with the bodies' loads at the probe rate
+    probes: tuple[Probe, ...] = ()
+    # s between probe samples, each the mean of the steps since the last;
+    # 0: every step (a 0.1 ms impact is not aliased by 10 ms frames)
+    probe_dt: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -153,6 +180,8 @@ class Config:
     output: Output = Output()
     bridge: Bridge = Bridge()
 
+
+SCHEMES = ("paper", "stabilised")
 
 # keys that earlier versions wrote into run files and that no longer exist;
 # ``from_dict(..., stored=True)`` (reading a run file) passes over them
@@ -186,9 +215,42 @@ BLOCK_KEYS = {
 }
 
 
+def _probes(value: Any) -> tuple[Probe, ...]:
+    """[[output.probes]] tables -> Probes, refusing unknown or bad keys."""
+    if not isinstance(value, list):
+        raise ConfigError(
+            "output.probes must be a list of tables {point = [...], radius = ..., name = ...}"
+        )
+    out = []
+    for k, item in enumerate(value):
+        where = f"output.probes[{k}]"
+        if not isinstance(item, dict) or "point" not in item:
+            raise ConfigError(f"{where} must be a table with a point, got {item!r}")
+        unknown = set(item) - {"point", "radius", "name"}
+        if unknown:
+            raise ConfigError(
+                f"unknown key {where}.{sorted(unknown)[0]}; known: point, radius, name"
+            )
+        point = item["point"]
+        if not isinstance(point, list) or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in point
+        ):
+            raise ConfigError(f"{where}.point must be a list of numbers, got {point!r}")
+        radius = item.get("radius", 0.0)
+        if not isinstance(radius, (int, float)) or radius < 0:
+            raise ConfigError(f"{where}.radius must be a number >= 0, got {radius!r}")
+        name = item.get("name", "")
+        if not isinstance(name, str):
+            raise ConfigError(f"{where}.name must be a string, got {name!r}")
+        out.append(Probe(tuple(float(v) for v in point), float(radius), name))
+    return tuple(out)
+
+
 def _coerce(section: str, field: dataclasses.Field, value: Any) -> Any:
     where = f"{section}.{field.name}"
     default = field.default
+    if section == "output" and field.name == "probes":
+        return _probes(value)
     if field.name in BLOCK_KEYS:
         keys = BLOCK_KEYS[field.name]
         if not isinstance(value, list):
@@ -276,6 +338,8 @@ def to_dict(cfg: Config) -> dict:
         out["scene"][key] = [{n: b[n] for n in names} for b in out["scene"][key]]
         for b in out["scene"][key]:
             b["min"], b["max"] = list(b["min"]), list(b["max"])
+    for probe in out["output"]["probes"]:
+        probe["point"] = list(probe["point"])
     return out
 
 
@@ -414,6 +478,15 @@ def validate(cfg: Config) -> None:
             "numerics.neighbour_builder must be auto, strips or jax-md, "
             f"got {nu.neighbour_builder!r}"
         )
+    if nu.scheme not in SCHEMES:
+        raise ConfigError(
+            f"numerics.scheme must be one of {', '.join(SCHEMES)}, got {nu.scheme!r}"
+        )
+    for key in ("density_diffusion", "shifting", "shifting_surface"):
+        if getattr(nu, key) < 0:
+            raise ConfigError(
+                f"numerics.{key} must be >= 0 (0 switches it off), got {getattr(nu, key)}"
+            )
     if nu.pressure_density not in ("rho0", "local"):
         raise ConfigError(
             f"numerics.pressure_density must be rho0 or local, got {nu.pressure_density!r}"
@@ -433,6 +506,13 @@ def validate(cfg: Config) -> None:
         raise ConfigError(
             f"numerics.capacity_multiplier must be >= 1, got {nu.capacity_multiplier}"
         )
+    if cfg.output.probe_dt < 0:
+        raise ConfigError(f"output.probe_dt must be >= 0, got {cfg.output.probe_dt}")
+    for k, probe in enumerate(cfg.output.probes):
+        if len(probe.point) != s.dim:
+            raise ConfigError(
+                f"output.probes[{k}].point needs {s.dim} coordinates, got {list(probe.point)}"
+            )
     _positive("time.t_end", tm.t_end)
     _positive("time.save_dt", tm.save_dt)
     if tm.settle < 0 or not 0 < tm.settle_damping < 1:

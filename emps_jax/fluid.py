@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
@@ -75,13 +76,21 @@ def make_step(
         nbr, rebuilt = _refreshed(
             neighbours, x_star, nbr, update_list, rebuilt, detach_list
         )
-        n, p = density_and_pressure(static, params, x_star, nbr.idx, pt.tag)
-        # 4. pressure gradient (2) and correction
+        if static.continuity:  # stabilised: n carried, with diffusion
+            n, p, shift = carried_density(static, params, pt, x_star, v_star, nbr.idx)
+        else:
+            n, p = density_and_pressure(static, params, x_star, nbr.idx, pt.tag)
+        # 4. pressure gradient (2) and correction, then shifting (stabilised)
         x_new, v_new = correct(static, params, x_star, v_star, n, p, nbr.idx, pt.tag)
+        if static.shifting:
+            x_new = shifted(static, params, x_new, v_new, shift, pt.tag)
         # 5. rigid bodies: loads (13)(14), bearings (16), motion (11)(12)(15)
         bodies, held, force, torque, x_new, v_new = move_bodies(
             static, params, state, x_new, v_new
         )
+        if static.continuity:  # what the correction's displacement does to n
+            n = displaced_density(static, params, x_star, x_new, n, nbr.idx, pt.tag)
+        surface = surface_pressure_force(static, x_star, p, nbr.idx, pt.tag)
         new = pt.replace(x=x_new, v=v_new, p=p, n=n)
         error = detect_errors(new, params)
         if not update_list:
@@ -97,6 +106,7 @@ def make_step(
             force=force,
             torque=torque,
             bearings=held,
+            pressure_force=surface.astype(state.pressure_force.dtype),
         ), nbr
 
     return step
@@ -169,6 +179,125 @@ def density_and_pressure(static: Static, params: Params, x, idx, tag):
     return n, p
 
 
+def carried_density(static: Static, params: Params, pt: Particles, x_star, v_star, idx):
+    """Step 3 of the stabilised scheme, one pass at r*: the number density
+    carried from n^k by the time derivative of (9) over the predictor's move
+    (``kernels.density_rate_term``), plus the density diffusion
+    D = delta h c <lap (n - n_hydrostatic)> between fluid particles
+    (Fourtakas et al. 2019's form, with h = r_e/2 and the Laplacian (3)),
+    and the pressure (8) of it. A particle whose n is still 0 (the first
+    step of a run) starts from (9) at r*, at least n0.
+
+    Returns (n*, P*, shift): (N,), (N,) and the shifting direction, (N, d)
+    (the concentration gradient of the Wendland kernel over the support
+    r_e of (9), 0 at the free surface: div r below ``params.surface``), or
+    None when shifting is off."""
+    rows, n_all, dim = _rows(static, x_star.shape[0])[1], x_star.shape[0], static.dim
+    n0 = params.ref_density.n0
+    fluid = pt.tag == Tag.FLUID
+    # n_j - n_i of a hydrostatic field, per unit (g . (x_j - x_i)): n0 / c^2
+    hydro = n0 / (params.c * params.c)
+
+    def terms(pairs, own, nb):
+        out = {
+            "n9": kernels.density_term(pairs, static.re_density),
+            "rate": kernels.density_rate_term(
+                pairs, kernels.difference(nb["v"], own["v"]), static.re_density
+            ),
+        }
+        if static.diffusion:
+            dn = (
+                nb["n"]
+                - own["n"]
+                - hydro * kernels.dot(tuple(params.gravity), pairs.dx)
+            )
+            out["diff"] = kernels.density_diffusion_term(
+                pairs, dn, own["fluid"] & nb["fluid"], static.re_laplacian
+            )
+        if static.shifting:
+            out["grad_c"] = kernels.concentration_gradient_term(
+                pairs, static.re_density, dim
+            )
+            out["div_r"] = kernels.position_divergence_term(
+                pairs, static.re_density, dim
+            )
+        return out
+
+    zeros = jnp.zeros(rows, x_star.dtype)
+    init = {"n9": zeros, "rate": zeros}
+    if static.diffusion:
+        init["diff"] = zeros
+    if static.shifting:
+        init |= {"grad_c": jnp.zeros((rows, dim), x_star.dtype), "div_r": zeros}
+    fields = {"v": v_star, "n": pt.n, "fluid": fluid}
+    sums = kernels.field_sum(terms, x_star, fields, pt.tag, idx, rows, init, static.l0)
+    sums = {k: _pad_rows(a, n_all) for k, a in sums.items()}
+    change = sums["rate"]
+    if static.diffusion:
+        h = 0.5 * static.re_density
+        lap = kernels.laplacian_scale(dim, params.ref_laplacian) * sums["diff"]
+        change = change + params.diffusion * h * params.c * lap
+    carried = jnp.where(pt.n > 0, pt.n + params.dt * change, sums["n9"])
+    # fluid carries n; walls and bodies take (9) as in the paper: a carried n
+    # remembers the fluid's arrival on a dry wall (+0.3 n0 at Lobovsky's
+    # corner, p* 7 where the experiment reads 1)
+    n = jnp.where(fluid, carried, jnp.where(has_pressure(pt.tag), sums["n9"], 0.0))
+    p = pressure(n, n0, params.rho0, params.c, has_pressure(pt.tag))
+    shift = None
+    if static.shifting:
+        grad_c = static.l0**dim * sums["grad_c"]
+        full = kernels.position_divergence_reference(dim, static.l0, static.re_density)
+        div_r = dim * sums["div_r"] / full
+        shift = surface_treated(grad_c, div_r, fluid, params.surface, dim)
+    return n, p, shift
+
+
+def surface_treated(grad_c, div_r, fluid, surface, dim: int):
+    """The shifting direction with Lind et al. (2012)'s free-surface
+    treatment: 0 at the surface (div r < ``surface``); near it (div r below
+    the midpoint of ``surface`` and the bulk value d) only the part of grad C
+    tangential to the surface, whose normal is -grad C / |grad C| (pushing
+    such a particle along the normal throws it out of the water); the whole
+    grad C in the bulk. grad_c (N, d), div_r (N,), fluid (N,) bool."""
+    size2 = jnp.sum(grad_c * grad_c, axis=1, keepdims=True)
+    normal = grad_c / jnp.sqrt(jnp.maximum(size2, 1e-30))
+    along = jnp.sum(grad_c * normal, axis=1, keepdims=True) * normal
+    near = (div_r < 0.5 * (surface + dim))[:, None]
+    treated = jnp.where(near, grad_c - along, grad_c)
+    return jnp.where((fluid & (div_r >= surface))[:, None], treated, 0.0)
+
+
+def shifted(static: Static, params: Params, x_new, v_new, grad_c, tag):
+    """Particle shifting (Lind et al. 2012 in Skillen et al. 2013's form,
+    as DualSPHysics): r += -A h |u| dt grad C for fluid particles off the
+    free surface (``grad_c`` is 0 elsewhere), h = l0; velocities unchanged.
+    grad_c: (N, d) 1/m. Returns r, (N, d)."""
+    speed = jnp.sqrt(jnp.sum(v_new * v_new, axis=1, keepdims=True))
+    move = -params.shifting * static.l0 * speed * params.dt * grad_c
+    return x_new + jnp.where((tag == Tag.FLUID)[:, None], move, 0.0)
+
+
+def displaced_density(static: Static, params: Params, x_star, x_new, n, idx, tag):
+    """The change of the fluid's carried n that the moves after r* make (the
+    correction, the shifting, the bodies' placement (15)), to first order
+    (``kernels.density_rate_term`` with displacements), one pass on the
+    list of r*. Returns n^{k+1}, (N,).
+
+    The carried n is not clamped at n0: a clamp (tried first) ratchets it
+    up, every expansion below n0 being forgotten and every compression kept
+    (Lobovsky sensor 1 at H/l0 = 40 read +3.1 rho g H too high)."""
+    rows = _rows(static, x_star.shape[0])[1]
+    move = x_new - x_star
+
+    def terms(pairs, own, nb):
+        du = kernels.difference(nb, own)
+        return kernels.density_rate_term(pairs, du, static.re_density)
+
+    init = jnp.zeros(rows, x_star.dtype)
+    change = kernels.field_sum(terms, x_star, move, tag, idx, rows, init, static.l0)
+    return n + jnp.where(tag == Tag.FLUID, _pad_rows(change, x_star.shape[0]), 0.0)
+
+
 def correct(static: Static, params: Params, x_star, v_star, n, p, idx, tag):
     """Step 4: u^{k+1} = u* - dt/rho <grad P> (2), r^{k+1} = r* + dt du;
     body particles take the push with their body's density. Returns
@@ -214,6 +343,31 @@ def move_bodies(static: Static, params: Params, state: State, x_new, v_new):
     return bodies, held, force, torque, x_new, v_new
 
 
+def surface_pressure_force(static: Static, x, p, idx, tag):
+    """The fluid pressure integrated over each body's wetted surface, (B, 3)
+    N (N/m in 2D): sum over body particles i and fluid neighbours j of
+    P_j w(r_ij) (x_i - x_j) / r_ij, times l0^(d-1) / S, where S
+    (``kernels.surface_sum``) makes a flat lattice face in a uniform P carry
+    exactly P l0^(d-1) per face particle. Independent of the momentum
+    exchange of (13): it reads the fluid's pressures, not the body
+    particles' velocity change, and it holds for one-layer plates (each
+    side's fluid pushes on it). x, p: (N, d), (N,) at r*."""
+    rows, dim = static.body_rows, static.dim
+    if static.n_bodies == 0 or len(rows) == 0:
+        return jnp.zeros((static.n_bodies, 3), x.dtype)
+    pairs = kernels.pairs_of_rows(x, idx, tag, rows, static.l0)
+    wet = pairs.valid & (pairs.tag_j == Tag.FLUID)
+    coef = jnp.where(wet, p[pairs.j] * kernels.weight(pairs.r, static.re_density), 0.0)
+    push = [-jnp.sum(coef * d / pairs.r, axis=1) for d in pairs.dx]  # (M,) each
+    per_body = jax.ops.segment_sum(
+        jnp.stack(push, axis=1), static.body_of, static.n_bodies
+    )
+    area = static.l0 ** (dim - 1) / kernels.surface_sum(
+        dim, static.l0, static.re_density
+    )
+    return _pad3(per_body * area)
+
+
 def stale_list(neighbours: Neighbours, pt: Particles, nbr: NeighborList):
     """``Error.STALE_LIST`` if an active particle moved more than skin/2
     since the list was built (the step did not rebuild it), else 0."""
@@ -223,7 +377,8 @@ def stale_list(neighbours: Neighbours, pt: Particles, nbr: NeighborList):
 
 
 def with_pressure(static: Static, params: Params, pt: Particles, nbr) -> Particles:
-    """Particles with n and p evaluated at their positions (for frame 0)."""
+    """Particles with n and p evaluated at their positions (for frame 0):
+    n of (9), from which the stabilised scheme carries the fluid's."""
     n, p = density_and_pressure(static, params, pt.x, nbr.idx, pt.tag)
     return pt.replace(n=n, p=p)
 

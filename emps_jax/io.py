@@ -17,6 +17,12 @@ Layout (README "Run file"):
     bodies/failed_step (B,) (-1: not failed), rewritten with every chunk
     bodies/mass (B,) kg, bodies/inertia (B, 3, 3) body frame, bodies/density (B,)
     (bodies/* only where the scene has bodies; 2D runs keep z components zero)
+    probes/t, step   (T,) s, int: the probe samples, each the mean of the
+                     ``output.probe_dt`` of steps (default: one) ending at ``step``
+    probes/pressure  (T, P) Pa of the ``[[output.probes]]`` sensors; attrs
+                     names (P,), points (P, d) m, radii (P,) m, every (steps)
+    probes/force, torque, pressure_force  (T, B, 3) of each body: (13), (14)
+                     and the surface-integrated pressure (where there are bodies)
 Frames are appended and flushed after every chunk, so a killed run leaves a
 readable file with every frame written until then.
 
@@ -47,6 +53,7 @@ FRAME_FIELDS = ("x", "v", "p", "n")
 BODY_FIELDS = ("x", "q", "v", "omega", "force", "torque")
 PER_BODY_FIELDS = ("held", "peak_uplift", "peak_horizontal")
 LOAD_FIELD = "load"  # (F, B, 3) the filtered load of (16)
+PROBE_BODY_FIELDS = ("force", "torque", "pressure_force")
 
 
 class RunFileError(ValueError):
@@ -140,10 +147,12 @@ class RunWriter:
         dtype,
         bodies=None,
         densities=(),
+        probes=None,
     ) -> RunWriter:
         """``bodies``: what has the bodies' ``mass`` (B,) kg and ``inertia``
         (B, 3, 3) (both are saved; e.g. ``rigid.BodyParams``), or None;
-        ``densities`` (B,) kg/m^3."""
+        ``densities`` (B,) kg/m^3; ``probes``: the run's ``probes.ProbeSet``
+        (None: no probes/ group)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         f = h5py.File(path, "w")
@@ -190,6 +199,23 @@ class RunWriter:
             b["mass"] = np.asarray(bodies.mass)
             b["inertia"] = np.asarray(bodies.inertia)
             b["density"] = np.asarray(densities, float)
+        if probes is not None and (len(probes.names) or nb):
+            pr = f.create_group("probes")
+            pr.attrs.update(
+                names=list(probes.names) or [""],
+                points=probes.points if len(probes.names) else np.zeros((0, d)),
+                radii=probes.radii,
+                every=probes.every,
+            )
+            pr.create_dataset("t", shape=(0,), maxshape=(None,), dtype="f8")
+            pr.create_dataset("step", shape=(0,), maxshape=(None,), dtype="i8")
+            shapes = {"pressure": (len(probes.names),)} if len(probes.names) else {}
+            if nb:
+                shapes |= {k: (nb, 3) for k in PROBE_BODY_FIELDS}
+            for name, shape in shapes.items():
+                pr.create_dataset(
+                    name, shape=(0, *shape), maxshape=(None, *shape), dtype="f8"
+                )
         f.flush()
         return cls(f, dt)
 
@@ -222,6 +248,23 @@ class RunWriter:
             b["failed_time"][:] = np.where(failed >= 0, failed * self.dt, np.nan)
         self.f.flush()
 
+    def write_probes(self, samples: dict) -> None:
+        """Append probe samples (``probes.Sampler``'s dict) and flush; a
+        file without a probes/ group ignores them."""
+        if "probes" not in self.f:
+            return
+        g = self.f["probes"]
+        step = np.asarray(samples["step"])
+        k, f0 = len(step), g["t"].shape[0]
+        for name in g:
+            g[name].resize(f0 + k, axis=0)
+        g["step"][f0:] = step
+        g["t"][f0:] = step.astype(float) * self.dt
+        for name in g:
+            if name not in ("t", "step"):
+                g[name][f0:] = samples[name]
+        self.f.flush()
+
     def close(self) -> None:
         self.f.close()
 
@@ -250,6 +293,18 @@ def open_run(path) -> h5py.File:
     return f
 
 
+def _read_probes(f: h5py.File) -> dict:
+    if "probes" not in f:
+        return {}
+    g = f["probes"]
+    out = {k: v[()] for k, v in g.items()}
+    n = min(len(v) for v in out.values())  # a run killed between datasets
+    out = {k: v[:n] for k, v in out.items()}
+    out["names"] = [str(a) for a in g.attrs["names"]] if "pressure" in g else []
+    out |= {k: g.attrs[k] for k in ("points", "radii", "every")}
+    return out
+
+
 class Run:
     """A run file, open for reading: ``Run.open(path)`` or ``Run(path)``, also
     a context manager (``with Run.open(path) as run:``). ``source`` may also
@@ -265,8 +320,9 @@ class Run:
     omega, force, torque, load, held, peak_uplift, peak_horizontal and the
     per-body mass (B,) kg, inertia (B, 3, 3), density (B,), failed_step (B,)
     (-1: not failed), failed_time (B,) s (NaN: not failed); empty without
-    bodies), probes (dict: probe data will be stored by a later version of the
-    run file; empty until then).
+    bodies), probes (dict: every dataset of ``probes/*``, t (T,) s, step,
+    pressure (T, P) Pa, force, torque, pressure_force (T, B, 3), and the
+    sensors' names, points, radii and ``every``; empty in a file without).
     ``config``: the run's ``Config`` (parsed on first use), ``frame(k)``:
     frame k as a ``Frame``.
     Raises ``RunFileError`` for a missing file or one that is not a run.
@@ -305,7 +361,7 @@ class Run:
         self.times = self.times[: self.n_frames]
         self.steps = self.steps[: self.n_frames]
         self.last_step = int(self.steps[-1]) if self.n_frames else None
-        self.probes: dict = {}
+        self.probes = _read_probes(f)
 
     @classmethod
     def open(cls, source) -> Run:

@@ -157,13 +157,38 @@ def pairs_of(x: Array, idx: Array, tag: Array, safe_r: float) -> Pairs:
     CPU handles a minor axis of 2 or 3 poorly (the 2D 90 k gradient pass
     19.5 -> 9.7 ms against one (R, K, d) gather, ``CHANGELOG.md``).
     """
-    n, rows = x.shape[0], idx.shape[0]
+    rows = idx.shape[0]
+    return _pairs(x, idx, lambda c: c[:rows, None], tag, safe_r)
+
+
+def _pairs(x: Array, idx: Array, own, tag: Array, safe_r: float) -> Pairs:
+    """Pairs of the rows of idx (R, K); own(c): a coordinate (N,) at those
+    rows, (R, 1)."""
+    n = x.shape[0]
     j = jnp.minimum(idx, n - 1)
-    dx = tuple(c[j] - c[:rows, None] for c in components(x))
+    dx = tuple(c[j] - own(c) for c in components(x))
     r2 = dot(dx, dx)
     valid = (idx < n) & (r2 > 0.0)
     r2 = jnp.where(valid, r2, safe_r * safe_r)
     return Pairs(dx=dx, r=jnp.sqrt(r2), r2=r2, valid=valid, j=j, tag_j=tag[j])
+
+
+def pairs_of_rows(x: Array, idx: Array, tag: Array, rows, safe_r: float) -> Pairs:
+    """``pairs_of`` for the particles ``rows`` (M,) int (any rows, e.g. the
+    bodies'), with their neighbours in idx (N, K)."""
+    return _pairs(x, idx[rows], lambda c: c[rows][:, None], tag, safe_r)
+
+
+def surface_sum(dim: int, l0: float, re: float) -> float:
+    """S = sum over lattice offsets o with o_z >= 1 of o_z (o_z l0 / r) w(r),
+    r = |o| l0: the sum of w(r_ij) (x_i - x_j).n / r_ij over the pairs
+    (i in a solid half-lattice, j in a fluid half-lattice) per face particle,
+    which ``fluid.surface_pressure_force`` divides by (o_z pairs share each
+    offset across the face)."""
+    off = lattice_offsets(dim, re / l0)
+    up = off[off[:, -1] >= 1]
+    r = l0 * np.sqrt(np.sum(up * up, axis=1))
+    return float(np.sum(up[:, -1] * (up[:, -1] * l0 / r) * weight(r, re)))
 
 
 def _split(tree):
@@ -229,9 +254,65 @@ def is_fixed(tag: Array) -> Array:
 
 def density_term(pairs: Pairs, re: float) -> Array:
     """w(r_ij) over every neighbour but padding; summed, eq. (9)'s n_i."""
-    return jnp.where(
-        pairs.valid & (pairs.tag_j != Tag.INACTIVE), weight(pairs.r, re), 0.0
-    )
+    return jnp.where(is_listed(pairs), weight(pairs.r, re), 0.0)
+
+
+def is_listed(pairs: Pairs) -> Array:
+    """Pairs with a real neighbour (not an empty slot, not padding)."""
+    return pairs.valid & (pairs.tag_j != Tag.INACTIVE)
+
+
+def density_rate_term(pairs: Pairs, du: Vector, re: float) -> Array:
+    """w'(r) (x_j - x_i).(u_j - u_i) / r over every neighbour but padding:
+    summed, dn_i/dt, the time derivative of (9)'s n_i = sum w(r_ij) for
+    particles moving at u (or, with displacements for u, the change of n_i
+    they make to first order). du: u_j - u_i, a ``Vector``."""
+    rate = weight_slope(pairs.r, re) * dot(pairs.dx, du) / pairs.r
+    return jnp.where(is_listed(pairs), rate, 0.0)
+
+
+def density_diffusion_term(pairs: Pairs, dn: Array, fluid_pair: Array, re: float):
+    """(n_j - n_i) w(r) over fluid-fluid pairs, dn: n_j - n_i with its
+    hydrostatic part already removed (Fourtakas et al. 2019), shaped like
+    pairs.r; summed and scaled by 2d / (lambda0 n0) it is the Laplacian (3)
+    of the dynamic number density."""
+    return jnp.where(pairs.valid & fluid_pair, dn * weight(pairs.r, re), 0.0)
+
+
+def wendland_slope(r, support: float, dim: int):
+    """dW/dr of the Wendland C2 kernel of ``support`` 2h (m), 1/m^(d+1):
+    W = alpha (1 - q/2)^4 (2q + 1), q = r/h, alpha = 7/(4 pi h^2) in 2D and
+    21/(16 pi h^3) in 3D; dW/dr = -5 alpha q (1 - q/2)^3 / h, 0 past 2h.
+    Bounded at r -> 0, unlike the MPS weights (4)(5), so a close pair does
+    not throw its particles apart when it sets a shift."""
+    h = 0.5 * support
+    alpha = 7.0 / (4.0 * math.pi * h**2) if dim == 2 else 21.0 / (16.0 * math.pi * h**3)
+    q = r / h
+    return _where(r)(q < 2.0, -5.0 * alpha * q * (1.0 - 0.5 * q) ** 3 / h, 0.0)
+
+
+def concentration_gradient_term(pairs: Pairs, support: float, dim: int) -> Vector:
+    """-W'(r) (x_j - x_i) / r over every neighbour but padding, W the
+    Wendland kernel (``wendland_slope``); summed and multiplied by the
+    particle volume l0^d, the gradient of the particle concentration
+    C_i = sum_j V_j W(r_ij) (as DualSPHysics computes it), which shifting
+    moves particles against."""
+    slope = wendland_slope(pairs.r, support, dim)
+    return scaled(jnp.where(is_listed(pairs), -slope / pairs.r, 0.0), pairs.dx)
+
+
+def position_divergence_term(pairs: Pairs, support: float, dim: int) -> Array:
+    """-r W'(r) over every neighbour but padding; summed and divided by its
+    lattice value (``position_divergence_reference``) times d: div r, d in
+    the bulk and less at a free surface."""
+    slope = wendland_slope(pairs.r, support, dim)
+    return jnp.where(is_listed(pairs), -pairs.r * slope, 0.0)
+
+
+def position_divergence_reference(dim: int, l0: float, support: float) -> float:
+    """sum of -r W'(r) over a full lattice's neighbours (``position_divergence_term``)."""
+    r = l0 * np.sqrt(np.sum(lattice_offsets(dim, support / l0) ** 2, axis=1))
+    return float(np.sum(-r * wendland_slope(r, support, dim)))
 
 
 def gradient_term(pairs: Pairs, p_sum: Array, re: float) -> Array:

@@ -41,7 +41,11 @@ class Static:
     by rho_i of (9) instead of rho0.  rows: (moving, with pressure), the
     leading particle rows each pass needs (``fluid.row_counts``), None: all.
     body_rows: (M,) int32 particle rows of the rigid bodies.  body_of: (M,)
-    int32 body of each.  n_bodies: B.
+    int32 body of each.  n_bodies: B.  continuity: the number density is
+    carried by the continuity counterpart of (9) (``numerics.scheme =
+    "stabilised"``) instead of summed by (9) at every step.  diffusion,
+    shifting: the density diffusion and the particle shifting are on
+    (stabilised scheme, coefficient > 0).
     """
 
     dim: int
@@ -56,6 +60,9 @@ class Static:
     body_rows: np.ndarray
     body_of: np.ndarray
     n_bodies: int
+    continuity: bool = False
+    diffusion: bool = False
+    shifting: bool = False
 
     @property
     def cutoff(self) -> float:
@@ -79,6 +86,9 @@ class Params:
     domain_lo, domain_hi: (d,) m, the box particles must stay in.
     bodies: mass properties and particle offsets (``rigid.BodyParams``).
     bearings: capacities and load filter (``bearings.BearingParams``).
+    diffusion: delta of the density diffusion.  shifting: A of the particle
+    shifting.  surface: div r below which a particle is at the free surface
+    (not shifted).  All three are read by the stabilised scheme only.
     """
 
     rho0: Array
@@ -96,6 +106,9 @@ class Params:
     domain_hi: Array
     bodies: BodyParams
     bearings: BearingParams
+    diffusion: Array
+    shifting: Array
+    surface: Array
 
     def replace(self, **changes) -> Params:
         """A copy with the given fields changed (``dataclasses.replace``)."""

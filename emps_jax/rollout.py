@@ -36,6 +36,7 @@ the reference runs of the tests are all calls to these two functions.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from collections.abc import Callable
 
@@ -43,11 +44,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
+from jax_md import partition
 
 from . import build, config, fluid, io
 from .config import Config
 from .neighbours import NeighborList, Neighbours, overflowed
 from .params import Params, Static
+from .probes import ProbeSet, Sampler
 from .state import Error, State, Tag
 
 REBUILDS = ("frame", "moved", "none")
@@ -125,17 +128,33 @@ def make_chunk(
         if remat == "step":
             one_step = jax.checkpoint(one_step, prevent_cse=False)
 
+        # Under checkpointing with a rebuild per frame, the list is not
+        # carried from frame to frame: each frame rebuilds it from the
+        # chunk's list (its capacity and sticky overflow code), so reverse
+        # mode stores one state per frame and no list (one list per frame
+        # was 19 MB of 57 at 2000 steps of the design case).
+        lean = rebuild == "frame" and remat != "none"
+
+        def with_code(code):
+            return nbr.set(error=partition.PartitionError(code))
+
         def advance_frame(carry, k):
-            state, nbr = carry
-            if rebuild == "frame":
-                nbr = vrebuild(state.particles.x, nbr)
+            state, nbr_or_code = carry
+            if lean:
+                nbr_k = vrebuild(state.particles.x, with_code(nbr_or_code))
+            elif rebuild == "frame":
+                nbr_k = vrebuild(state.particles.x, nbr_or_code)
+            else:
+                nbr_k = nbr_or_code
             firsts = (jnp.arange(save_every) == 0) & (k == 0)
-            return lax.scan(one_step, (state, nbr), firsts)
+            (state, nbr_k), steps = lax.scan(one_step, (state, nbr_k), firsts)
+            return (state, nbr_k.error.code if lean else nbr_k), steps
 
         if remat in ("frame", "step"):
             advance_frame = jax.checkpoint(advance_frame, prevent_cse=False)
 
-        empty = jax.eval_shape(lambda c: advance_frame(c, 0)[1], (state, nbr))
+        carry0 = (state, nbr.error.code if lean else nbr)
+        empty = jax.eval_shape(lambda c: advance_frame(c, 0)[1], carry0)
 
         def skip(carry, k):
             zeros = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), empty)
@@ -153,8 +172,10 @@ def make_chunk(
             }
             return carry, out
 
-        (state, nbr), out = lax.scan(one_frame, (state, nbr), jnp.arange(frames))
-        return state, nbr, out
+        (state, last), out = lax.scan(one_frame, carry0, jnp.arange(frames))
+        if lean:  # the list of the final positions, as the next frame builds it
+            last = vrebuild(state.particles.x, with_code(last))
+        return state, last, out
 
     return chunk
 
@@ -276,9 +297,8 @@ def frame_of(s: State, loads=None) -> io.Frame:
     )
 
 
-def _mean_loads(state: State, steps):
-    force, torque = steps
-    return frame_of(state, (force.mean(0), torque.mean(0)))
+def _mean_loads(state: State, steps: dict):
+    return frame_of(state, (steps["force"].mean(0), steps["torque"].mean(0)))
 
 
 @dataclasses.dataclass
@@ -395,6 +415,11 @@ class Simulation:
         self.nbr = None
         self.settled = True
 
+    @functools.cached_property
+    def probes(self) -> ProbeSet:
+        """The case's pressure sensors and probe rate (``[[output.probes]]``)."""
+        return ProbeSet.of(self.cfg, self.dt)
+
     def allocate(self, state: State, extra: int) -> NeighborList:
         return self.neighbours.allocate(state.particles.x, extra)
 
@@ -407,7 +432,7 @@ class Simulation:
                     self.neighbours,
                     self.cfg.time.frames_per_chunk,
                     self.save_every,
-                    record_step=lambda s: (s.force, s.torque),
+                    record_step=self.probes.recorder(),
                     record_frame=_mean_loads,
                 )
             )
@@ -435,10 +460,13 @@ class Simulation:
         self,
         on_frames: Callable[[io.Frame], None] | None = None,
         progress: bool = True,
+        on_probes: Callable[[dict], None] | None = None,
     ) -> dict:
         """Advance to t_end, handing each chunk's frames (an ``io.Frame`` of
-        host NumPy arrays, leading axis F) to ``on_frames``. Returns run
-        statistics."""
+        host NumPy arrays, leading axis F) to ``on_frames`` and its probe
+        samples (``probes.Sampler``: "step" (T,), "pressure" (T, P) Pa with
+        sensors, the bodies' "force", "torque", "pressure_force" (T, B, 3))
+        to ``on_probes``. Returns run statistics."""
         if self.nbr is None:
             self.nbr = self.allocate(self.state, self.extra_capacity)
         if int(self.state.step) == 0 and self.cfg.time.settle > 0 and not self.settled:
@@ -465,9 +493,7 @@ class Simulation:
                 self.params,
                 self.n_frames - self.frame_index,
                 self.cfg.time.frames_per_chunk,
-                on_output=None
-                if on_frames is None
-                else lambda o: on_frames(o["frames"]),
+                on_output=self._outputs(on_frames, on_probes),
                 explain=lambda o, k: self._explain(o["frames"], k),
                 progress=None if bar is None else bar.update,
             )
@@ -487,6 +513,19 @@ class Simulation:
             "rebuilds": int(self.state.rebuilds),
             "neighbour_capacity": int(self.nbr.idx.shape[1]),
         }
+
+    def _outputs(self, on_frames, on_probes):
+        """The driver's ``on_output``: frames to on_frames, step records
+        (sampled) to on_probes."""
+        sampler = Sampler(self.probes.every)
+
+        def handle(out):
+            if on_frames is not None:
+                on_frames(out["frames"])
+            if on_probes is not None:
+                on_probes(sampler(out["steps"]))
+
+        return handle
 
     def settle(self) -> None:
         """Damped relaxation before t = 0: ``time.settle`` seconds of steps
@@ -534,6 +573,7 @@ class Simulation:
             error_step=start.error_step,
             force=start.force,
             torque=start.torque,
+            pressure_force=start.pressure_force,
         )
         self.nbr = self.allocate(self.state, self.extra_capacity)
         self.settled = True

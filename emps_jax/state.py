@@ -73,6 +73,9 @@ class State:
     may be 0; what they are made of is ``Params.bodies``).
     force, torque: (B, 3) F and N of eqs. (13), (14) in the last step, N, N m.
     bearings: which bodies are still held, and their peak loads (16).
+    pressure_force: (B, 3) N, the fluid pressure integrated over each body's
+    wetted surface in the last step (``fluid.surface_pressure_force``), a
+    second estimate of F beside the momentum exchange of (13).
     """
 
     particles: Particles
@@ -84,6 +87,7 @@ class State:
     force: Array
     torque: Array
     bearings: Bearings
+    pressure_force: Array
 
     def replace(self, **changes) -> State:
         return dataclasses.replace(self, **changes)

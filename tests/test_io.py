@@ -167,3 +167,33 @@ def test_unloadable_config_is_a_run_file_error(tmp_path):
         assert run.n_frames == 1  # the frames still read
         with pytest.raises(io.RunFileError, match=f"{path}.*no_such_key"):
             _ = run.config
+
+
+def test_probe_sampler_averages_blocks_across_chunks():
+    from emps_jax.probes import Sampler
+
+    sampler = Sampler(every=3)
+    steps = np.arange(1, 11)  # two chunks of (frames, save_every) = (1, 4) + (2, 3)
+    values = steps.astype(float) ** 2
+    a = sampler({"step": steps[:4].reshape(1, 4), "p": values[:4].reshape(1, 4)})
+    b = sampler({"step": steps[4:].reshape(2, 3), "p": values[4:].reshape(2, 3)})
+    np.testing.assert_array_equal(np.concatenate([a["step"], b["step"]]), [3, 6, 9])
+    np.testing.assert_allclose(
+        np.concatenate([a["p"], b["p"]]),
+        [values[0:3].mean(), values[3:6].mean(), values[6:9].mean()],
+    )
+
+
+def test_sensor_pressure_is_the_mean_over_wet_particles_in_reach():
+    import jax.numpy as jnp
+
+    from emps_jax.probes import sensor_pressures
+    from emps_jax.state import Tag
+
+    x = jnp.asarray([[0.0, 0.0], [0.01, 0.0], [0.0, 0.01], [0.5, 0.5]])
+    tag = jnp.asarray([Tag.FLUID, Tag.WALL, Tag.DUMMY, Tag.FLUID], jnp.int8)
+    p = jnp.asarray([100.0, 300.0, 1e6, 7.0])
+    points = jnp.asarray([[0.0, 0.0], [0.5, 0.5], [0.9, 0.9]])
+    got = sensor_pressures(x, tag, p, points, jnp.asarray([0.015, 0.001, 0.01]))
+    # the dummy is never a sensor's particle; a dry sensor reads 0
+    np.testing.assert_allclose(np.asarray(got), [200.0, 7.0, 0.0])

@@ -26,6 +26,13 @@ def sets(extra=()):
     return out
 
 
+# a sensor inside the water column, sampled at every step
+PROBE = [
+    "output.probes=[{point = [0.02, 0.02], name = 'inside'}]",
+    "output.probe_dt=1e-9",
+]
+
+
 def test_run_file_layout_and_restart(tmp_path, capsys):
     assert (
         emps(
@@ -34,7 +41,7 @@ def test_run_file_layout_and_restart(tmp_path, capsys):
             "--out",
             str(tmp_path / "a"),
             "--quiet",
-            *sets(["time.t_end=0.04"]),
+            *sets(["time.t_end=0.04", *PROBE]),
         )
         == 0
     )
@@ -52,6 +59,17 @@ def test_run_file_layout_and_restart(tmp_path, capsys):
             f["frames/t"][:], [0, 0.01, 0.02, 0.03, 0.04], atol=1e-12
         )
         whole = f["frames/x"][-1]
+    with io.Run.open(path) as run:
+        probes, dt, steps = run.probes, run.dt, run.last_step
+        height = run.config.scene.fluid[0].max[1]
+    # every step recorded (probe_dt below dt), each at its own time
+    assert probes["names"] == ["inside"] and probes["every"] == 1
+    np.testing.assert_array_equal(probes["step"], np.arange(1, steps + 1))
+    np.testing.assert_allclose(probes["t"], probes["step"] * dt, rtol=1e-12)
+    assert probes["pressure"].shape == (steps, 1)
+    # still water at first: close to rho g (H - z) at the sensor
+    still = 1000.0 * 9.81 * (height - 0.02)
+    assert probes["pressure"][:10, 0].mean() == pytest.approx(still, rel=0.25)
 
     # run half, restart from the file, and land where the whole run did
     assert (
@@ -61,7 +79,7 @@ def test_run_file_layout_and_restart(tmp_path, capsys):
             "--out",
             str(tmp_path / "b"),
             "--quiet",
-            *sets(["time.t_end=0.02"]),
+            *sets(["time.t_end=0.02", *PROBE]),
         )
         == 0
     )
@@ -74,6 +92,11 @@ def test_run_file_layout_and_restart(tmp_path, capsys):
             f["frames/t"][:], [0, 0.01, 0.02, 0.03, 0.04], atol=1e-12
         )
         np.testing.assert_allclose(f["frames/x"][-1], whole, rtol=0, atol=1e-10)
+    with io.Run.open(half) as run:  # the restart appended its probe samples
+        np.testing.assert_array_equal(run.probes["step"], probes["step"])
+        np.testing.assert_allclose(
+            run.probes["pressure"], probes["pressure"], rtol=0, atol=1e-6
+        )
 
 
 def test_unstable_run_keeps_frames_and_exits_nonzero(tmp_path, capsys):

@@ -3,26 +3,10 @@ import math
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
+from _lattice import brute_idx, lattice
 
 from emps_jax import kernels
 from emps_jax.state import Tag
-
-
-def lattice(dim, n, l0):
-    axes = [np.arange(n) * l0] * dim
-    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, dim)
-
-
-def brute_idx(x, cutoff):
-    """Dense (N, K) neighbour indices by KD-tree, padded with N."""
-    lists = cKDTree(x).query_ball_point(x, cutoff)
-    k = max(len(s) for s in lists)
-    idx = np.full((len(x), k), len(x), np.int32)
-    for i, s in enumerate(lists):
-        s = [j for j in s if j != i]
-        idx[i, : len(s)] = s
-    return jnp.asarray(idx)
 
 
 def test_reference_values_2d_by_hand():

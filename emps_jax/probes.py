@@ -1,0 +1,103 @@
+"""Pressure probes and body loads at the step rate, not the frame rate.
+
+A case declares sensors as ``[[output.probes]]`` (a point and a radius); at
+every step the engine records, beside the bodies' loads, each sensor's mean
+pressure over the fluid and wall particles within its radius (the frames'
+``analysis.probe_pressure``, evaluated inside the step). The host then
+averages blocks of ``output.probe_dt`` (one step by default) and the run
+file keeps them under ``probes/`` (``io`` module docstring), so a 0.1 ms
+impact is seen even when frames are 10 ms apart.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+
+from .config import Config
+from .state import State, Tag
+
+
+@dataclasses.dataclass(frozen=True)
+class ProbeSet:
+    """The sensors of a run: names (P,), points (P, d) m, radii (P,) m, and
+    ``every``: steps averaged into one sample."""
+
+    names: tuple[str, ...]
+    points: np.ndarray
+    radii: np.ndarray
+    every: int
+
+    @classmethod
+    def of(cls, cfg: Config, dt: float) -> ProbeSet:
+        """The sensors of ``cfg.output`` (radius 0: 1.5 l0), sampled every
+        ``output.probe_dt`` (0: every step of ``dt`` s)."""
+        out, l0, dim = cfg.output, cfg.numerics.l0, cfg.scene.dim
+        names = tuple(p.name or f"probe{k}" for k, p in enumerate(out.probes))
+        points = np.array([p.point for p in out.probes], float).reshape(-1, dim)
+        radii = np.array([p.radius or 1.5 * l0 for p in out.probes], float)
+        every = max(1, round(out.probe_dt / dt)) if out.probe_dt > 0 else 1
+        return cls(names, points, radii, every)
+
+    def recorder(self):
+        """``record(state) -> dict`` for ``rollout.make_chunk``'s
+        ``record_step``: "step" (), "pressure" (P,) Pa, and the bodies'
+        "force", "torque" (13)(14) and "pressure_force" (B, 3)."""
+        points, radii = jnp.asarray(self.points), jnp.asarray(self.radii)
+
+        def record(s: State) -> dict:
+            pt = s.particles
+            out = {
+                "step": s.step,
+                "force": s.force,
+                "torque": s.torque,
+                "pressure_force": s.pressure_force,
+            }
+            if len(self.names):
+                out["pressure"] = sensor_pressures(
+                    pt.x, pt.tag, pt.p, points.astype(pt.x.dtype), radii
+                )
+            return out
+
+        return record
+
+
+def sensor_pressures(x, tag, p, points, radii):
+    """Mean pressure of the fluid and wall particles within radii (P,) of
+    points (P, d), (P,) Pa; 0 where none is (a dry sensor). x (N, d),
+    tag (N,), p (N,)."""
+    wet = (tag == Tag.FLUID) | (tag == Tag.WALL)
+    d2 = jnp.sum((x[None, :, :] - points[:, None, :]) ** 2, axis=2)  # (P, N)
+    near = wet[None, :] & (d2 < (radii * radii)[:, None])
+    count = jnp.sum(near, axis=1)
+    total = jnp.sum(jnp.where(near, p[None, :], 0.0), axis=1)
+    return jnp.where(count > 0, total / jnp.maximum(count, 1), 0.0)
+
+
+class Sampler:
+    """Host side: per-step records (leading axes frames, steps) -> samples,
+    each the mean of ``every`` consecutive steps ("step": the last of
+    them); a block cut by the end of a chunk is completed by the next."""
+
+    def __init__(self, every: int):
+        self.every = every
+        self._held: dict | None = None
+
+    def __call__(self, steps: dict) -> dict:
+        flat = {k: _flat(np.asarray(v)) for k, v in steps.items()}
+        if self._held is not None:
+            flat = {k: np.concatenate([self._held[k], v]) for k, v in flat.items()}
+        n = len(flat["step"]) // self.every * self.every
+        self._held = {k: v[n:] for k, v in flat.items()}
+        out = {}
+        for k, v in flat.items():
+            blocks = v[:n].reshape(n // self.every, self.every, *v.shape[1:])
+            out[k] = blocks[:, -1] if k == "step" else blocks.mean(axis=1)
+        return out
+
+
+def _flat(a: np.ndarray) -> np.ndarray:
+    """(frames, steps, ...) -> (frames * steps, ...), empty trailing axes too."""
+    return a.reshape(a.shape[0] * a.shape[1], *a.shape[2:])

@@ -1,0 +1,131 @@
+"""Bridge section, default bore: do the deck loads converge with l0 and
+precision, and does the bearing verdict hang on the low-pass?
+
+``bridge_section_2d`` with the deck held throughout (capacity 1e9 W), its
+loads recorded at every step (the run's probe records): the momentum
+exchange F of (13) and the fluid pressure integrated over the deck's
+surface (``fluid.surface_pressure_force``, minus the weight so that both
+are net loads). For l0 = 8, 6, 4, 3 mm, float32 and float64, the paper's
+scheme and the stabilised one, and the bearings' low-pass of 0 (raw), 2 and
+10 ms applied to the same history: the peak uplift F_v, the peak horizontal
+force |F_h| and the failure time of the default bearings (F_d = 0.5 W: the
+first time the filtered F_v exceeds it; a held run is the same run as a
+failing one until then).
+
+    python experiments/loads/bridge_convergence.py [--l0 8 6 4 3] [--dtypes float64 float32]
+        [--schemes paper stabilised] [--fresh]
+
+Appends to results/bridge_convergence.json; ``plot_bridge_convergence.py``
+writes the table and the chart.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import store
+
+from emps_jax import bearings, config
+from emps_jax.rollout import Simulation
+
+HERE = Path(__file__).parent
+OUT = HERE / "results"
+FILTERS = (0.0, 0.002, 0.010)  # s
+CAPACITY = 0.5  # W, the default bearings
+T_END = 0.8  # s
+
+
+def filtered(force, dt, filter_time, start):
+    """The bearings' low-pass (``bearings.low_pass``) of a (T, 3) history."""
+    alpha = bearings.filter_weight(dt, filter_time)
+    out, load = np.empty_like(force), np.asarray(start, float)
+    for k, f in enumerate(force):
+        load = load + alpha * (f - load)
+        out[k] = load
+    return out
+
+
+def scores(t, force, weight, dt) -> dict:
+    """Peak F_v, peak |F_h| (in W) and the failure time at F_d = 0.5 W for
+    each filter of a (T, 3) net-load history."""
+    start = np.array([0.0, -weight])
+    out = {}
+    for ft in FILTERS:
+        load = filtered(force, dt, ft, start)
+        fv, fh = load[:, 1] / weight, np.abs(load[:, 0]) / weight
+        over = np.nonzero(fv > CAPACITY)[0]
+        out[f"{ft * 1e3:g}ms"] = {
+            "peak_uplift": float(fv.max()),
+            "peak_uplift_t": float(t[np.argmax(fv)]),
+            "peak_horizontal": float(fh.max()),
+            "failed_t": float(t[over[0]]) if over.size else None,
+        }
+    return out
+
+
+def one(l0_mm: float, dtype: str, scheme: str) -> dict:
+    cfg = config.load(
+        "bridge_section_2d",
+        [
+            f"numerics.l0={l0_mm / 1000}",
+            f"numerics.dtype='{dtype}'",
+            f"numerics.scheme='{scheme}'",
+            "bridge.bearing_capacity=1e9",
+            f"time.t_end={T_END}",
+            "time.save_dt=0.01",
+            "time.frames_per_chunk=10",
+            "output.plot=false",
+        ],
+    )
+    sim = Simulation.from_config(cfg)
+    samples = []
+    t0 = time.perf_counter()
+    stats = sim.run(on_probes=samples.append, progress=False)
+    wall = time.perf_counter() - t0
+    step = np.concatenate([s["step"] for s in samples])
+    deck = -1  # the bridge deck is the last body
+    force = np.concatenate([s["force"][:, deck, :2] for s in samples])
+    weight = float(sim.params.bodies.mass[deck]) * cfg.physics.g
+    surface = np.concatenate([s["pressure_force"][:, deck, :2] for s in samples])
+    surface = surface - np.array([0.0, weight])  # net, as F of (13)
+    t = step * sim.dt
+    keep = max(1, round(1e-4 / sim.dt))  # the history at 0.1 ms for the charts
+    return {
+        "l0_mm": l0_mm,
+        "dtype": dtype,
+        "scheme": scheme,
+        "particles": sim.n_particles,
+        "steps": stats["steps"],
+        "dt": sim.dt,
+        "wall_s": round(wall, 1),
+        "weight": weight,
+        "momentum": scores(t, force, weight, sim.dt),
+        "surface": scores(t, surface, weight, sim.dt),
+        "t": t[::keep].round(5).tolist(),
+        "fv_raw": (force[::keep, 1] / weight).round(4).tolist(),
+        "fv_surface": (surface[::keep, 1] / weight).round(4).tolist(),
+        "fh_raw": (force[::keep, 0] / weight).round(4).tolist(),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--l0", type=float, nargs="+", default=[8, 6, 4, 3])
+    ap.add_argument("--dtypes", nargs="+", default=["float64", "float32"])
+    ap.add_argument("--schemes", nargs="+", default=["paper", "stabilised"])
+    ap.add_argument("--fresh", action="store_true")
+    args = ap.parse_args()
+    jobs = {
+        f"{l0:g}|{dtype}|{scheme}": {"l0_mm": l0, "dtype": dtype, "scheme": scheme}
+        for l0 in args.l0
+        for scheme in args.schemes
+        for dtype in args.dtypes
+    }
+    store.run_all(OUT / "bridge_convergence.json", jobs, one, args.fresh)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,131 @@
+"""Lobovsky et al. (2014) sensor 1 with the paper's E-MPS and the stabilised
+scheme side by side, the pressure recorded at every step by a probe.
+
+The 2D dam break of ``lobovsky_2d`` (H = 0.3 m) at H/l0 = 20, 40, 80 (and
+160 with ``--res 160``), float64. Sensor 1 is a probe (``[[output.probes]]``)
+at (1.61, 0.003) m of radius 1.5 l0: the mean pressure of the fluid and wall
+particles in reach, at every step. Against the experiment's mean curve
+(``data/lobovsky_2014_H300_sensor1.csv``), over tau = t sqrt(g/H) in
+[3, 6.6] (after the impact, the quasi-static load a designer uses):
+
+* rms, bias: RMS and mean of p*_sim - p*_exp after a 5 ms running mean;
+* noise: standard deviation of the 5 ms running mean around its own 50 ms
+  running mean (noise_raw: of the per-step signal);
+* peak (of the 5 ms mean, and of the 1 ms mean) against 2.84, and the
+  impact time, the first tau with p* > 0.5, against 2.43.
+
+    python experiments/loads/lobovsky.py [--res 20 40 80] [--schemes paper stabilised]
+
+Appends to results/lobovsky.json (a rerun skips what is there; --fresh
+starts over); ``plot_lobovsky.py`` draws the charts and the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import store
+
+from emps_jax import analysis, config
+from emps_jax.rollout import Simulation
+
+HERE = Path(__file__).parent
+OUT = HERE / "results"
+H = 0.3  # m, column height
+SENSOR = (1.61, 0.003)
+TAU_IMPACT, PEAK = 2.43, 2.84  # the experiment's (data file)
+
+
+def running(y, t, window):
+    """Centred running mean of y over ``window`` s of the uniform times t."""
+    width = max(1, round(window / (t[1] - t[0])))
+    return analysis.running_mean(y, width)
+
+
+def measure(t, p, cfg) -> dict:
+    """The scores of a sensor history p (T,) Pa at times t (T,) s."""
+    g, rho = cfg.physics.g, cfg.physics.rho0
+    tau = t * np.sqrt(g / H)
+    star = p / (rho * g * H)
+    mean5, mean1 = running(star, t, 0.005), running(star, t, 0.001)
+    slow = running(mean5, t, 0.050)
+    data = analysis.load_dataset("lobovsky_2014_H300_sensor1.csv")
+    after = (data["tau"] >= 3.0) & (data["tau"] <= 6.6)
+    diff = np.interp(data["tau"][after], tau, mean5) - data["p_star"][after]
+    window = (tau >= 3.0) & (tau <= 6.6)
+    wet = np.nonzero(mean5 > 0.5)[0]
+    return {
+        "rms": float(np.sqrt(np.mean(diff**2))),
+        "bias": float(np.mean(diff)),
+        "noise": float(np.std((mean5 - slow)[window])),
+        "noise_raw": float(np.std((star - slow)[window])),
+        "peak": float(mean5.max()),
+        "peak_1ms": float(mean1.max()),
+        "impact_tau": float(tau[wet[0]]) if wet.size else float("nan"),
+    }
+
+
+def one(res: int, scheme: str, dtype: str) -> dict:
+    l0 = H / res
+    cfg = config.load(
+        "lobovsky_2d",
+        [
+            f"numerics.l0={l0}",
+            f"numerics.dtype='{dtype}'",
+            f"numerics.scheme='{scheme}'",
+            "time.save_dt=0.01",
+            "time.frames_per_chunk=10",
+            f"output.probes=[{{point = [{SENSOR[0]}, {SENSOR[1]}], name = 'sensor1'}}]",
+            "output.plot=false",
+        ],
+    )
+    sim = Simulation.from_config(cfg)
+    samples = []
+    t0 = time.perf_counter()
+    stats = sim.run(on_probes=samples.append, progress=False)
+    wall = time.perf_counter() - t0
+    step = np.concatenate([s["step"] for s in samples])
+    p = np.concatenate([s["pressure"][:, 0] for s in samples])
+    t = step * sim.dt
+    # the history at 0.1 ms for the charts (the scores use every step)
+    keep = max(1, round(1e-4 / sim.dt))
+    star = p / (cfg.physics.rho0 * cfg.physics.g * H)
+    return {
+        "res": res,
+        "scheme": scheme,
+        "dtype": dtype,
+        "particles": sim.n_particles,
+        "steps": stats["steps"],
+        "wall_s": round(wall, 1),
+        "particle_steps_per_s": round(stats["particle_steps_per_s"]),
+        **measure(t, p, cfg),
+        "tau": (t[::keep] * np.sqrt(cfg.physics.g / H)).round(5).tolist(),
+        "p_star": star[::keep].round(4).tolist(),
+        "p_star_5ms": running(star, t, 0.005)[::keep].round(4).tolist(),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--res", type=int, nargs="+", default=[20, 40, 80])
+    ap.add_argument("--schemes", nargs="+", default=["paper", "stabilised"])
+    ap.add_argument("--dtype", default="float64")
+    ap.add_argument("--fresh", action="store_true")
+    args = ap.parse_args()
+    jobs = {
+        f"{res}|{scheme}|{args.dtype}": {
+            "res": res,
+            "scheme": scheme,
+            "dtype": args.dtype,
+        }
+        for res in args.res
+        for scheme in args.schemes
+    }
+    store.run_all(OUT / "lobovsky.json", jobs, one, args.fresh)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,194 @@
+"""The stabilised scheme's terms (``numerics.scheme = "stabilised"``) and the
+surface-integrated pressure force, each against an exact value: shifting
+leaves a uniform lattice in place and parts a close pair, the density
+diffusion vanishes on a hydrostatic field and conserves mass, the carried
+density moves as (9) does, and a flat face in a uniform pressure carries
+P l0^(d-1) per face particle."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from _lattice import brute_idx, lattice
+
+from emps_jax import build, config, fluid, kernels
+from emps_jax.state import Particles, Tag
+
+L0 = 0.01
+
+
+def assembly(**static):
+    """Static and Params of a small tank (host only), the Static set for
+    arrays of any rows (no ordering) and no bodies, with ``static``'s changes."""
+    cfg = config.from_dict(
+        {
+            "scene": {
+                "tank": [0.3, 0.3],
+                "fluid": [{"min": [0, 0], "max": [0.2, 0.2]}],
+            },
+            "numerics": {"l0": L0, "scheme": "stabilised"},
+        }
+    )
+    asm = build.build(cfg)
+    st = dataclasses.replace(
+        asm.static,
+        rows=None,
+        body_rows=np.zeros(0, np.int32),
+        body_of=np.zeros(0, np.int32),
+        n_bodies=0,
+        **static,
+    )
+    return st, asm.params
+
+
+def particles(x, v=None, n=None, tag=None):
+    x = jnp.asarray(x)
+    count = x.shape[0]
+    return Particles(
+        x=x,
+        v=jnp.zeros_like(x) if v is None else jnp.asarray(v),
+        p=jnp.zeros(count),
+        n=jnp.zeros(count) if n is None else jnp.asarray(n),
+        tag=jnp.full(count, Tag.FLUID, jnp.int8) if tag is None else jnp.asarray(tag),
+    )
+
+
+def edge_distance(x, size):
+    """Lattice steps from each site of an size^d lattice to its nearest edge."""
+    k = np.rint(x / L0).astype(int)
+    return np.min(np.minimum(k, size - 1 - k), axis=1)
+
+
+def test_shifting_leaves_a_uniform_lattice_in_place():
+    st, prm = assembly(shifting=True, diffusion=False)
+    size = 14
+    x = lattice(2, size, L0)
+    v = np.tile([0.7, -0.3], (len(x), 1))
+    pt = particles(x, v)
+    idx = brute_idx(x, st.cutoff)
+    _, _, grad_c = fluid.carried_density(st, prm, pt, pt.x, pt.v, idx)
+    moved = fluid.shifted(st, prm, pt.x, pt.v, grad_c, pt.tag)
+    inside = edge_distance(x, size) >= 2  # full support: r_e = 2.1 l0
+    assert inside.sum() > 50
+    np.testing.assert_allclose(np.asarray(moved)[inside], x[inside], rtol=0, atol=1e-15)
+    # the outermost sites are the free surface (div r < 1.5): never shifted
+    edge = edge_distance(x, size) == 0
+    np.testing.assert_array_equal(np.asarray(moved)[edge], x[edge])
+
+
+def test_shifting_parts_a_close_pair():
+    st, prm = assembly(shifting=True, diffusion=False)
+    size = 14
+    x = lattice(2, size, L0)
+    a = int(np.argmin(np.sum((x - [6 * L0, 6 * L0]) ** 2, axis=1)))
+    b = int(np.argmin(np.sum((x - [7 * L0, 6 * L0]) ** 2, axis=1)))
+    x[a, 0] += 0.3 * L0  # a crowds b
+    pt = particles(x, np.tile([1.0, 0.0], (len(x), 1)))
+    _, _, grad_c = fluid.carried_density(
+        st, prm, pt, pt.x, pt.v, brute_idx(x, st.cutoff)
+    )
+    moved = np.asarray(fluid.shifted(st, prm, pt.x, pt.v, grad_c, pt.tag))
+    assert moved[b, 0] - moved[a, 0] > x[b, 0] - x[a, 0]
+    assert moved[a, 0] < x[a, 0] and moved[b, 0] > x[b, 0]
+
+
+def hydrostatic_density(x, prm, height):
+    """n of a still column: n0 (1 + g (H - z) / c^2), the linear (8)."""
+    n0, c, g = float(prm.ref_density.n0), float(prm.c), -float(prm.gravity[-1])
+    return n0 * (1.0 + g * (height - x[:, -1]) / c**2)
+
+
+def carried(st, prm, pt, idx, delta):
+    """n* of the stabilised pass with diffusion coefficient delta."""
+    n, _, _ = fluid.carried_density(
+        st, prm.replace(diffusion=jnp.asarray(delta)), pt, pt.x, pt.v, idx
+    )
+    return np.asarray(n)
+
+
+def test_density_diffusion_vanishes_on_a_hydrostatic_field():
+    st, prm = assembly(shifting=False, diffusion=True)
+    x = lattice(2, 16, L0)
+    pt = particles(x, n=hydrostatic_density(x, prm, 16 * L0))
+    idx = brute_idx(x, st.cutoff)
+    with_d, without = carried(st, prm, pt, idx, 0.1), carried(st, prm, pt, idx, 0.0)
+    # exact pair by pair, the free surface and the lattice's sides included
+    np.testing.assert_allclose(with_d, without, rtol=1e-14, atol=0)
+
+
+def test_density_diffusion_conserves_mass_and_smooths():
+    st, prm = assembly(shifting=False, diffusion=True)
+    x = lattice(2, 16, L0)
+    rng = np.random.default_rng(3)
+    n0 = float(prm.ref_density.n0)
+    n = n0 * (1.0 + 1e-3 * rng.standard_normal(len(x)))
+    pt = particles(x, n=n)
+    idx = brute_idx(x, st.cutoff)
+    change = carried(st, prm, pt, idx, 0.1) - carried(st, prm, pt, idx, 0.0)
+    assert np.abs(change).max() > 1e-6 * n0  # it acts
+    assert abs(change.sum()) < 1e-12 * np.abs(change).sum()  # and moves n only
+    # it damps the noise: the diffused field is closer to its mean
+    assert np.std(n + change) < np.std(n)
+
+
+def test_the_carried_density_moves_as_9_does():
+    """The rate term is d/dt of (9)'s sum over a perturbed lattice with
+    random velocities (the derivative of n(x + t u) at t = 0, by jax.jvp)."""
+    st, prm = assembly(shifting=False, diffusion=False)
+    rng = np.random.default_rng(0)
+    x = lattice(2, 12, L0) + 0.1 * L0 * rng.standard_normal((144, 2))
+    u = rng.standard_normal((144, 2))
+    idx = brute_idx(x, st.cutoff + 0.5 * L0)
+    tag = jnp.full(144, Tag.FLUID, jnp.int8)
+
+    def n9(y):
+        return kernels.number_density(y, idx, tag, st.re_density, L0)
+
+    _, expected = jax.jvp(n9, (jnp.asarray(x),), (jnp.asarray(u),))
+    rate = kernels.field_sum(
+        lambda pr, ui, uj: kernels.density_rate_term(
+            pr, kernels.difference(uj, ui), st.re_density
+        ),
+        jnp.asarray(x),
+        jnp.asarray(u),
+        tag,
+        idx,
+        144,
+        jnp.zeros(144),
+        L0,
+    )
+    np.testing.assert_allclose(np.asarray(rate), np.asarray(expected), rtol=1e-12)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_a_flat_face_in_uniform_pressure_carries_p_per_face_particle(dim):
+    """A body 3 layers deep and ``width`` columns wide in a wall of the
+    same lattice, under fluid at a uniform P: F = -P l0^(d-1) per face
+    particle, normal to the face, exactly (``kernels.surface_sum``)."""
+    span, width = (12, 4) if dim == 2 else (8, 3)
+    grid = lattice(dim, span, L0) - L0 * (span // 2)
+    grid[:, -1] += L0 * (span // 2) - 3 * L0  # z from -3 l0 up
+    solid = grid[:, -1] < 0
+    body = solid & np.all(np.abs(grid[:, :-1]) < (width / 2) * L0, axis=1)
+    tag = np.where(solid, Tag.WALL, Tag.FLUID).astype(np.int8)
+    tag[body] = Tag.RIGID
+    st, _ = assembly()
+    st = dataclasses.replace(
+        st,
+        dim=dim,
+        body_rows=np.nonzero(body)[0].astype(np.int32),
+        body_of=np.zeros(body.sum(), np.int32),
+        n_bodies=1,
+    )
+    p = np.where(tag == Tag.FLUID, 250.0, 0.0)
+    force = np.asarray(
+        fluid.surface_pressure_force(
+            st, jnp.asarray(grid), jnp.asarray(p), brute_idx(grid, st.cutoff), tag
+        )
+    )
+    faces = width ** (dim - 1)
+    expected = np.zeros(3)
+    expected[dim - 1] = -250.0 * L0 ** (dim - 1) * faces
+    np.testing.assert_allclose(force[0], expected, rtol=1e-12, atol=1e-12)
