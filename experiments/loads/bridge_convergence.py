@@ -92,7 +92,7 @@ def one(l0_mm: float, dtype: str, scheme: str) -> dict:
     surface = np.concatenate([s["pressure_force"][:, deck, :2] for s in samples])
     surface = surface - np.array([0.0, weight])  # net, as F of (13)
     t = step * sim.dt
-    keep = max(1, round(1e-4 / sim.dt))  # the history at 0.1 ms for the charts
+    keep = max(1, round(5e-4 / sim.dt))  # the history at 0.5 ms for the charts
     return {
         "l0_mm": l0_mm,
         "dtype": dtype,

@@ -90,8 +90,8 @@ def one(res: int, scheme: str, dtype: str) -> dict:
     step = np.concatenate([s["step"] for s in samples])
     p = np.concatenate([s["pressure"][:, 0] for s in samples])
     t = step * sim.dt
-    # the history at 0.1 ms for the charts (the scores use every step)
-    keep = max(1, round(1e-4 / sim.dt))
+    # the history at 0.5 ms for the charts (the scores use every step)
+    keep = max(1, round(5e-4 / sim.dt))
     star = p / (cfg.physics.rho0 * cfg.physics.g * H)
     return {
         "res": res,
