@@ -15,21 +15,19 @@ failing one until then).
     python experiments/loads/bridge_convergence.py [--l0 8 6 4 3] [--dtypes float64 float32]
         [--schemes paper stabilised] [--fresh]
 
-Appends to results/bridge_convergence.json; ``plot_bridge_convergence.py``
+Appends to results/bridge_convergence.json; ``plot.py``
 writes the table and the chart.
 """
 
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
 import numpy as np
 import store
 
-from emps_jax import bearings, config
-from emps_jax.rollout import Simulation
+from emps_jax import bearings
 
 HERE = Path(__file__).parent
 OUT = HERE / "results"
@@ -67,31 +65,19 @@ def scores(t, force, weight, dt) -> dict:
 
 
 def one(l0_mm: float, dtype: str, scheme: str) -> dict:
-    cfg = config.load(
-        "bridge_section_2d",
-        [
-            f"numerics.l0={l0_mm / 1000}",
-            f"numerics.dtype='{dtype}'",
-            f"numerics.scheme='{scheme}'",
-            "bridge.bearing_capacity=1e9",
-            f"time.t_end={T_END}",
-            "time.save_dt=0.01",
-            "time.frames_per_chunk=10",
-            "output.plot=false",
-        ],
+    overrides = [
+        f"numerics.l0={l0_mm / 1000}",
+        "bridge.bearing_capacity=1e9",
+        f"time.t_end={T_END}",
+    ]
+    cfg, sim, stats, wall, rec = store.probed_run(
+        "bridge_section_2d", scheme, dtype, overrides
     )
-    sim = Simulation.from_config(cfg)
-    samples = []
-    t0 = time.perf_counter()
-    stats = sim.run(on_probes=samples.append, progress=False)
-    wall = time.perf_counter() - t0
-    step = np.concatenate([s["step"] for s in samples])
     deck = -1  # the bridge deck is the last body
-    force = np.concatenate([s["force"][:, deck, :2] for s in samples])
+    force = rec["force"][:, deck, :2]
     weight = float(sim.params.bodies.mass[deck]) * cfg.physics.g
-    surface = np.concatenate([s["pressure_force"][:, deck, :2] for s in samples])
-    surface = surface - np.array([0.0, weight])  # net, as F of (13)
-    t = step * sim.dt
+    surface = rec["pressure_force"][:, deck, :2] - np.array([0.0, weight])  # net
+    t = rec["step"] * sim.dt
     keep = max(1, round(5e-4 / sim.dt))  # the history at 0.5 ms for the charts
     return {
         "l0_mm": l0_mm,

@@ -17,20 +17,18 @@ particles in reach, at every step. Against the experiment's mean curve
     python experiments/loads/lobovsky.py [--res 20 40 80] [--schemes paper stabilised]
 
 Appends to results/lobovsky.json (a rerun skips what is there; --fresh
-starts over); ``plot_lobovsky.py`` draws the charts and the table.
+starts over); ``plot.py`` draws the charts and the table.
 """
 
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
 import numpy as np
 import store
 
-from emps_jax import analysis, config
-from emps_jax.rollout import Simulation
+from emps_jax import analysis
 
 HERE = Path(__file__).parent
 OUT = HERE / "results"
@@ -69,27 +67,12 @@ def measure(t, p, cfg) -> dict:
 
 
 def one(res: int, scheme: str, dtype: str) -> dict:
-    l0 = H / res
-    cfg = config.load(
-        "lobovsky_2d",
-        [
-            f"numerics.l0={l0}",
-            f"numerics.dtype='{dtype}'",
-            f"numerics.scheme='{scheme}'",
-            "time.save_dt=0.01",
-            "time.frames_per_chunk=10",
-            f"output.probes=[{{point = [{SENSOR[0]}, {SENSOR[1]}], name = 'sensor1'}}]",
-            "output.plot=false",
-        ],
+    probe = f"output.probes=[{{point = [{SENSOR[0]}, {SENSOR[1]}], name = 'sensor1'}}]"
+    cfg, sim, stats, wall, rec = store.probed_run(
+        "lobovsky_2d", scheme, dtype, [f"numerics.l0={H / res}", probe]
     )
-    sim = Simulation.from_config(cfg)
-    samples = []
-    t0 = time.perf_counter()
-    stats = sim.run(on_probes=samples.append, progress=False)
-    wall = time.perf_counter() - t0
-    step = np.concatenate([s["step"] for s in samples])
-    p = np.concatenate([s["pressure"][:, 0] for s in samples])
-    t = step * sim.dt
+    p = rec["pressure"][:, 0]
+    t = rec["step"] * sim.dt
     # the history at 0.5 ms for the charts (the scores use every step)
     keep = max(1, round(5e-4 / sim.dt))
     star = p / (cfg.physics.rho0 * cfg.physics.g * H)

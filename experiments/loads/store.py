@@ -4,8 +4,14 @@ appended as each run ends (a rerun skips the keys already there)."""
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Callable
 from pathlib import Path
+
+import numpy as np
+
+from emps_jax import config
+from emps_jax.rollout import Simulation
 
 
 def run_all(path: Path, jobs: dict[str, dict], run: Callable, fresh: bool) -> dict:
@@ -25,3 +31,30 @@ def run_all(path: Path, jobs: dict[str, dict], run: Callable, fresh: bool) -> di
         shown = {k: v for k, v in done[key].items() if not isinstance(v, list)}
         print(key, json.dumps(shown), flush=True)
     return done
+
+
+def probed_run(case: str, scheme: str, dtype: str, overrides: list[str]):
+    """Run ``case`` with ``overrides`` in ``scheme`` and ``dtype``, frames
+    every 10 ms and no plot, collecting its step-rate records.
+
+    Returns (cfg, sim, stats, wall seconds, records): records maps each
+    probe key ("step", "pressure", "force", ...) to the whole run's samples
+    stacked along the first axis."""
+    cfg = config.load(
+        case,
+        [
+            f"numerics.dtype='{dtype}'",
+            f"numerics.scheme='{scheme}'",
+            "time.save_dt=0.01",
+            "time.frames_per_chunk=10",
+            "output.plot=false",
+            *overrides,
+        ],
+    )
+    sim = Simulation.from_config(cfg)
+    samples = []
+    t0 = time.perf_counter()
+    stats = sim.run(on_probes=samples.append, progress=False)
+    wall = time.perf_counter() - t0
+    records = {k: np.concatenate([s[k] for s in samples]) for k in samples[0]}
+    return cfg, sim, stats, wall, records
