@@ -62,6 +62,13 @@ def lattice_offsets(dim: int, reach: float) -> np.ndarray:
     return grid[(r > 0) & (r < reach)]
 
 
+def lattice_neighbours(dim: int, l0: float, reach: float):
+    """The lattice neighbours of one site within ``reach`` (m) at spacing
+    l0 (m): their (K, d) offsets in lattice units and (K,) distances, m."""
+    off = lattice_offsets(dim, reach / l0)
+    return off, l0 * np.sqrt(np.sum(off * off, axis=1))
+
+
 class Reference(NamedTuple):
     """Reference values on a perfectly filled lattice, eqs. (6), (7) and lambda0.
 
@@ -77,7 +84,7 @@ class Reference(NamedTuple):
 def lattice_reference(dim: int, l0: float, re: float) -> Reference:
     """Sums (6), (7) and lambda0 over a square (2D) or cubic (3D) lattice of
     spacing l0 around one particle, all neighbours j != i with r < re."""
-    r = l0 * np.sqrt(np.sum(lattice_offsets(dim, re / l0) ** 2, axis=1))
+    _, r = lattice_neighbours(dim, l0, re)
     w = weight(r, re)
     # summed in lattice order, one term at a time, as the references always were
     n0 = sum(w.tolist(), 0.0)
@@ -185,10 +192,10 @@ def surface_sum(dim: int, l0: float, re: float) -> float:
     (i in a solid half-lattice, j in a fluid half-lattice) per face particle,
     which ``fluid.surface_pressure_force`` divides by (o_z pairs share each
     offset across the face)."""
-    off = lattice_offsets(dim, re / l0)
-    up = off[off[:, -1] >= 1]
-    r = l0 * np.sqrt(np.sum(up * up, axis=1))
-    return float(np.sum(up[:, -1] * (up[:, -1] * l0 / r) * weight(r, re)))
+    off, r = lattice_neighbours(dim, l0, re)
+    up = off[:, -1] >= 1
+    oz, r = off[up, -1], r[up]
+    return float(np.sum(oz * (oz * l0 / r) * weight(r, re)))
 
 
 def _split(tree):
@@ -311,7 +318,7 @@ def position_divergence_term(pairs: Pairs, support: float, dim: int) -> Array:
 
 def position_divergence_reference(dim: int, l0: float, support: float) -> float:
     """sum of -r W'(r) over a full lattice's neighbours (``position_divergence_term``)."""
-    r = l0 * np.sqrt(np.sum(lattice_offsets(dim, support / l0) ** 2, axis=1))
+    _, r = lattice_neighbours(dim, l0, support)
     return float(np.sum(-r * wendland_slope(r, support, dim)))
 
 
