@@ -7,29 +7,40 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from . import commands, config
 
 
-def _run(args) -> int:
-    import jax
+def _configuration(args) -> config.Config:
+    """The run's configuration, loaded and validated before JAX is imported,
+    so that a mistake in it is reported at once: the case or TOML file with
+    ``--set``, or the configuration stored in the ``--restart`` run file."""
+    from . import bridge
 
-    from . import bearings, bridge, io, plots
+    if args.restart:
+        cfg = commands.stored_config(args.restart, args.set)
+    else:
+        cfg = config.load(args.case, args.set)
+    bridge.validate(cfg)
+    return cfg
+
+
+def _run(args) -> int:
+    cfg = _configuration(args)
+    if args.restart:  # refused at once if it would overwrite another run
+        path = commands.continued_file(args.restart, args.out)
+    import jax
+    import numpy as np
+
+    from . import bearings, io, plots
     from .rollout import Simulation, SimulationError
 
     if args.restart:
-        sim = Simulation.from_run(args.restart, args.set)
+        sim = Simulation.from_run(path, args.set)
         cfg = sim.cfg
-        out_dir = Path(args.restart).parent
-        writer = io.RunWriter.append(args.restart)
-        path = Path(args.restart)
+        writer = io.RunWriter.append(path)
     else:
-        cfg = config.load(args.case, args.set)
-        bridge.validate(cfg)
-        out_dir = Path(args.out or cfg.output.dir)
         sim = Simulation.from_config(cfg)
-        path = out_dir / "run.h5"
+        path = Path(args.out or cfg.output.dir) / "run.h5"
         writer = io.RunWriter.create(
             path,
             cfg,
@@ -41,6 +52,7 @@ def _run(args) -> int:
             sim.particles.densities,
             sim.probes,
         )
+    out_dir = path.parent
     dim, l0, c = sim.static.dim, sim.static.l0, sim.timing.c
     counts = ", ".join(f"{v} {k}" for k, v in sim.particles.counts.items())
     print(
@@ -102,7 +114,11 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument(
         "case", nargs="?", help="built-in case name or path to a .toml file"
     )
-    run.add_argument("--out", help="output directory (default: output.dir of the case)")
+    run.add_argument(
+        "--out",
+        help="output directory (default: output.dir of the case); with --restart, "
+        "the continued run is written to OUT/run.h5, a copy, and RUN.h5 is left as it was",
+    )
     run.add_argument(
         "--set",
         action="append",
@@ -111,7 +127,9 @@ def main(argv: list[str] | None = None) -> int:
         help="override one configuration value (repeatable)",
     )
     run.add_argument(
-        "--restart", metavar="RUN.h5", help="continue a run from its last frame"
+        "--restart",
+        metavar="RUN.h5",
+        help="continue a run from its last frame (appended to RUN.h5 unless --out)",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     sub.add_parser("cases", help="list the built-in cases")

@@ -1,7 +1,9 @@
-"""The post-processing subcommands of ``emps``: ``emps surface`` and
-``emps render``, and the hook ``emps run`` calls when a run ends (the XDMF
-files for ParaView). Heavy imports stay inside the functions, so that
-``emps cases`` starts fast.
+"""The run-file subcommands of ``emps``: ``emps info``, ``emps surface`` and
+``emps render``; what ``emps run`` needs of a run file before JAX is
+imported (``stored_config``, ``continued_file``); and the hook ``emps run``
+calls when a run ends (the XDMF files for ParaView). Heavy imports stay
+inside the functions, so that ``emps cases`` and configuration errors
+answer at once.
 
 Errors a user can fix (a missing file, an HDF5 file that is not a run, a frame
 out of range) raise ``ValueError`` (``io.RunFileError`` is one), which
@@ -11,9 +13,12 @@ out of range) raise ``ValueError`` (``io.RunFileError`` is one), which
 from __future__ import annotations
 
 import argparse
+import shutil
 from pathlib import Path
 
-COMMANDS = ("surface", "render")
+from . import config
+
+COMMANDS = ("info", "surface", "render")
 
 _FRAMES_HELP = (
     "frames: e.g. 0,10,-1 or 0:40:5 (slices, stop excluded) or all; "
@@ -27,6 +32,45 @@ def after_run(path):
     from . import xdmf
 
     return xdmf.after_run(path)
+
+
+def stored_config(path, overrides=()) -> config.Config:
+    """The configuration stored in the run file ``path`` with ``overrides``,
+    validated, read with h5py alone (no JAX)."""
+    import h5py
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"no such run file: {path}")
+    try:
+        with h5py.File(path, "r") as f:
+            text = str(f.attrs["config"])
+    except (OSError, KeyError):
+        raise ValueError(
+            f"{path} is not an emps-jax run file (no stored configuration)"
+        ) from None
+    return config.from_stored(text, path, overrides)
+
+
+def continued_file(restart, out) -> Path:
+    """Where ``emps run --restart RESTART [--out OUT]`` writes: RESTART itself
+    (appended), or OUT/run.h5, a copy of RESTART made now (RESTART is left
+    as it was). An OUT/run.h5 that exists and is another file is refused:
+    nothing already written is overwritten."""
+    restart = Path(restart)
+    if out is None:
+        return restart
+    target = Path(out) / "run.h5"
+    if target.exists():
+        if target.samefile(restart):
+            return restart
+        raise ValueError(
+            f"--out {out}: {target} already exists; choose another directory or "
+            f"remove it ({restart} is left as it was)"
+        )
+    target.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copy2(restart, target)
+    return target
 
 
 def _level(text: str) -> str:
@@ -54,7 +98,12 @@ def _positive(text: str) -> float:
 
 
 def add_parsers(sub) -> None:
-    """Add ``surface`` and ``render`` to the ``emps`` subparsers ``sub``."""
+    """Add ``info``, ``surface`` and ``render`` to the ``emps`` subparsers ``sub``."""
+    inf = sub.add_parser(
+        "info",
+        help="what a run file holds: case, particles, frames, bodies, bearings, probes",
+    )
+    inf.add_argument("run", metavar="RUN.h5")
     srf = sub.add_parser(
         "surface",
         help="free-surface meshes of a run (PLY in 3D, VTK lines in 2D) and surfaces.xdmf",
@@ -166,6 +215,81 @@ def _render(args) -> int:
     return 0
 
 
+def info_lines(run) -> list[str]:
+    """What the ``io.Run`` ``run`` holds, as lines of text: its case and
+    settings, particles by tag, frames and their time span, each body with
+    its bearing outcome, the probes."""
+    import numpy as np
+
+    from .state import TAG_NAMES
+
+    try:
+        cfg = run.config
+        nu = cfg.numerics
+        case = (
+            f"case {cfg.name}, {run.dim}D, l0 = {run.l0:g} m, dt = {run.dt:.4g} s, "
+            f"{nu.dtype}, scheme {nu.scheme}"
+        )
+    except ValueError as e:
+        cfg, case = None, f"{run.dim}D, l0 = {run.l0:g} m ({e})"
+    counts = np.bincount(run.tag.astype(int), minlength=len(TAG_NAMES))
+    tags = ", ".join(f"{c} {n}" for n, c in zip(TAG_NAMES, counts, strict=True) if c)
+    lines = [f"{run.path}: {case}", f"particles: {run.n_particles} ({tags})"]
+    if run.n_frames:
+        lines.append(
+            f"frames: {run.n_frames}, t = {run.times[0]:.4g} to {run.times[-1]:.4g} s "
+            f"(steps {int(run.steps[0])} to {run.last_step}, every {run.save_every})"
+        )
+    else:
+        lines.append("frames: none")
+    b = run.bodies
+    unit = "N/m" if run.dim == 2 else "N"
+    g = cfg.physics.g if cfg is not None else 9.81
+    for k in range(len(b.get("mass", ()))):
+        w = float(b["mass"][k]) * g
+        line = (
+            f"body {k}: mass {float(b['mass'][k]):.4g} kg{'/m' if run.dim == 2 else ''}"
+        )
+        failed = int(b["failed_step"][k])
+        on_bearings = failed >= 0 or (run.n_frames and bool(b["held"][0, k]))
+        if on_bearings and run.n_frames:
+            up, side = (
+                float(b["peak_uplift"][-1, k]),
+                float(b["peak_horizontal"][-1, k]),
+            )
+            outcome = (
+                f"bearings FAILED at t = {float(b['failed_time'][k]):.4g} s"
+                if failed >= 0
+                else "bearings held to the last frame"
+            )
+            line += (
+                f", peak uplift {up:.4g} {unit} ({up / w:+.3f} W), peak horizontal "
+                f"{side:.4g} {unit} ({side / w:.3f} W): {outcome}"
+            )
+        elif not on_bearings:
+            line += ", free"
+        lines.append(line)
+    pr = run.probes
+    if pr:
+        t = pr["t"]
+        span = f", t = {t[0]:.4g} to {t[-1]:.4g} s" if len(t) else ""
+        lines.append(
+            f"probes: {len(t)} samples of {int(pr['every'])} step(s){span}; "
+            f"body loads at that rate"
+            + (f"; sensors {', '.join(pr['names'])}" if pr["names"] else "")
+        )
+    return lines
+
+
+def _info(args) -> int:
+    from . import io
+
+    with io.Run(args.run) as run:
+        for line in info_lines(run):
+            print(line)
+    return 0
+
+
 def dispatch(args) -> int:
     """Run the subcommand ``args.command`` (one of ``COMMANDS``)."""
-    return {"surface": _surface, "render": _render}[args.command](args)
+    return {"info": _info, "surface": _surface, "render": _render}[args.command](args)

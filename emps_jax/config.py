@@ -362,6 +362,24 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     return section, key, value
 
 
+def parse_toml(text: str, source) -> dict:
+    """The TOML ``text`` as a dict; ConfigError naming ``source`` (a file),
+    line and column when it does not parse."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{source}: {e}") from None
+
+
+def apply_overrides(data: dict, overrides) -> dict:
+    """``data`` (a configuration dict) with each ``section.key=value`` of
+    ``overrides`` set in it (in place); returns it."""
+    for text in overrides:
+        section, key, value = parse_override(text)
+        data.setdefault(section, {})[key] = value
+    return data
+
+
 def load(
     case: str | None = None, overrides: list[str] | tuple[str, ...] = ()
 ) -> Config:
@@ -372,21 +390,25 @@ def load(
     if path.suffix == ".toml" or path.exists():
         if not path.exists():
             raise ConfigError(f"no such case file: {case}")
-        data, name = tomllib.loads(path.read_text()), path.stem
+        data, name = parse_toml(path.read_text(), path), path.stem
     else:
         cases = builtin_cases()
         if case not in cases:
             raise ConfigError(
                 f"unknown case {case!r}; built-in cases: {', '.join(cases)}"
             )
-        data = tomllib.loads(
-            resources.files("emps_jax.cases").joinpath(f"{case}.toml").read_text()
-        )
-        name = case
-    for text in overrides:
-        section, key, value = parse_override(text)
-        data.setdefault(section, {})[key] = value
-    return from_dict(data, name=data.pop("name", name) if "name" in data else name)
+        text = resources.files("emps_jax.cases").joinpath(f"{case}.toml").read_text()
+        data, name = parse_toml(text, f"built-in case {case}"), case
+    apply_overrides(data, overrides)
+    return from_dict(data, name=data.pop("name", name))
+
+
+def from_stored(text: str, source, overrides=()) -> Config:
+    """The configuration a run file stored (its TOML ``text``; ``source``
+    names the file in errors), with ``overrides`` applied; the keys that
+    earlier versions wrote and this one retired are passed over."""
+    data = apply_overrides(parse_toml(text, source), overrides)
+    return from_dict(data, name=data.pop("name", Path(source).stem), stored=True)
 
 
 def _positive(where: str, value: float) -> None:

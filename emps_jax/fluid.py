@@ -180,13 +180,14 @@ def density_and_pressure(static: Static, params: Params, x, idx, tag):
 
 
 def carried_density(static: Static, params: Params, pt: Particles, x_star, v_star, idx):
-    """Step 3 of the stabilised scheme, one pass at r*: the number density
-    carried from n^k by the time derivative of (9) over the predictor's move
-    (``kernels.density_rate_term``), plus the density diffusion
+    """Step 3 of the stabilised scheme, one pass at r*: the fluid's number
+    density carried from n^k by the time derivative of (9) over the
+    predictor's move (``kernels.density_rate_term``), plus the density diffusion
     D = delta h c <lap (n - n_hydrostatic)> between fluid particles
     (Fourtakas et al. 2019's form, with h = r_e/2 and the Laplacian (3)),
-    and the pressure (8) of it. A particle whose n is still 0 (the first
-    step of a run) starts from (9) at r*, at least n0.
+    and the pressure (8) of it. Walls and bodies keep (9) at r* (carrying
+    theirs let the wall pressure drift). A fluid particle whose n is still
+    0 (the first step of a run) starts from (9) at r*, at least n0.
 
     Returns (n*, P*, shift): (N,), (N,) and the shifting direction, (N, d)
     (the concentration gradient of the Wendland kernel over the support
@@ -351,7 +352,8 @@ def surface_pressure_force(static: Static, x, p, idx, tag):
     exactly P l0^(d-1) per face particle. Independent of the momentum
     exchange of (13): it reads the fluid's pressures, not the body
     particles' velocity change, and it holds for one-layer plates (each
-    side's fluid pushes on it). x, p: (N, d), (N,) at r*."""
+    side's fluid pushes on it). x, p: (N, d), (N,) at r*. It runs over the
+    body rows only: 0.3-0.8 % of a bridge-section step (81 of 17 955 rows)."""
     rows, dim = static.body_rows, static.dim
     if static.n_bodies == 0 or len(rows) == 0:
         return jnp.zeros((static.n_bodies, 3), x.dtype)

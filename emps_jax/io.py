@@ -45,7 +45,7 @@ import jax
 import numpy as np
 
 from . import __version__
-from .config import Config, from_dict, to_toml, tomllib
+from .config import Config, from_stored, to_toml
 from .selection import check_frames
 from .state import TAG_NAMES
 
@@ -202,8 +202,8 @@ class RunWriter:
         if probes is not None and (len(probes.names) or nb):
             pr = f.create_group("probes")
             pr.attrs.update(
-                names=list(probes.names) or [""],
-                points=probes.points if len(probes.names) else np.zeros((0, d)),
+                names=list(probes.names),
+                points=probes.points,
                 radii=probes.radii,
                 every=probes.every,
             )
@@ -300,7 +300,7 @@ def _read_probes(f: h5py.File) -> dict:
     out = {k: v[()] for k, v in g.items()}
     n = min(len(v) for v in out.values())  # a run killed between datasets
     out = {k: v[:n] for k, v in out.items()}
-    out["names"] = [str(a) for a in g.attrs["names"]] if "pressure" in g else []
+    out["names"] = [str(a) for a in g.attrs["names"]]
     out |= {k: g.attrs[k] for k in ("points", "radii", "every")}
     return out
 
@@ -372,8 +372,8 @@ class Run:
         """The run's configuration (the stored TOML through ``config.from_dict``);
         ``RunFileError`` when this version cannot load it."""
         try:
-            return from_dict(tomllib.loads(self.config_text), name=self.path.stem)
-        except (ValueError, TypeError) as e:  # TOMLDecodeError, ConfigError
+            return from_stored(self.config_text, self.path)
+        except (ValueError, TypeError) as e:  # ConfigError
             raise RunFileError(
                 f"{self.path}: its stored configuration does not load: {e}"
             ) from None

@@ -41,11 +41,12 @@ class Static:
     by rho_i of (9) instead of rho0.  rows: (moving, with pressure), the
     leading particle rows each pass needs (``fluid.row_counts``), None: all.
     body_rows: (M,) int32 particle rows of the rigid bodies.  body_of: (M,)
-    int32 body of each.  n_bodies: B.  continuity: the number density is
-    carried by the continuity counterpart of (9) (``numerics.scheme =
-    "stabilised"``) instead of summed by (9) at every step.  diffusion,
-    shifting: the density diffusion and the particle shifting are on
-    (stabilised scheme, coefficient > 0).
+    int32 body of each.  n_bodies: B.  continuity: the fluid's number
+    density is carried by the continuity counterpart of (9)
+    (``numerics.scheme = "stabilised"``) instead of summed by (9) at every
+    step; walls and bodies keep (9).  diffusion, shifting: the density
+    diffusion and the particle shifting are on (stabilised scheme,
+    coefficient > 0).
     """
 
     dim: int

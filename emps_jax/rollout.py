@@ -345,10 +345,7 @@ class Simulation:
         with io.Run.open(path) as run:
             cfg = run.config
             if overrides:
-                data = config.to_dict(cfg)
-                for item in overrides:
-                    section, key, value = config.parse_override(item)
-                    data.setdefault(section, {})[key] = value
+                data = config.apply_overrides(config.to_dict(cfg), overrides)
                 cfg = config.from_dict(data, name=data.pop("name", cfg.name))
             if run.n_frames == 0:
                 raise io.RunFileError(f"{path} has no frame to restart from")

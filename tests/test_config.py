@@ -101,3 +101,14 @@ def test_time_step_guard():
     assert abs(steps - round(steps)) < 1e-9
     # sound speed from Ma = 0.2 and u_max = 2 sqrt(g H) (eq. 10)
     assert tm.c == pytest.approx(2 * (9.81 * 0.1) ** 0.5 / 0.2)
+
+
+def test_stored_configuration_passes_over_retired_keys():
+    """A run file's stored TOML (``from_stored``) may hold keys this version
+    retired; a case file may not (above). Overrides apply to it."""
+    text = config.to_toml(config.load("dam_break_2d"))
+    text = text.replace("[numerics]\n", "[numerics]\npair_layout = 'soa'\n")
+    cfg = config.from_stored(text, "old/run.h5", ["time.t_end=0.1"])
+    assert cfg.time.t_end == 0.1 and cfg.name == "dam_break_2d"
+    with pytest.raises(ConfigError, match=r"old/run.h5: .*line 1, column 5"):
+        config.from_stored("x = \n", "old/run.h5")

@@ -1,10 +1,13 @@
 """HDF5 run files and the emps command, on a tiny dam break."""
 
+import subprocess
+import sys
+
 import h5py
 import numpy as np
 import pytest
 
-from emps_jax import cli, io
+from emps_jax import cli, commands, io
 
 TINY = [
     "numerics.l0=0.005715",
@@ -84,19 +87,41 @@ def test_run_file_layout_and_restart(tmp_path, capsys):
         == 0
     )
     half = tmp_path / "b" / "run.h5"
-    assert (
-        emps("run", "--restart", str(half), "--quiet", "--set", "time.t_end=0.04") == 0
-    )
-    with h5py.File(half) as f:
+    before = half.read_bytes()
+    # --restart with --out continues into a copy and leaves RUN.h5 as it was
+    go_on = ["run", "--restart", str(half), "--out", str(tmp_path / "c"), "--quiet"]
+    assert emps(*go_on, "--set", "time.t_end=0.04") == 0
+    assert half.read_bytes() == before
+    continued = tmp_path / "c" / "run.h5"
+    with h5py.File(continued) as f:
         np.testing.assert_allclose(
             f["frames/t"][:], [0, 0.01, 0.02, 0.03, 0.04], atol=1e-12
         )
         np.testing.assert_allclose(f["frames/x"][-1], whole, rtol=0, atol=1e-10)
-    with io.Run.open(half) as run:  # the restart appended its probe samples
+    with io.Run.open(continued) as run:  # the restart appended its probe samples
         np.testing.assert_array_equal(run.probes["step"], probes["step"])
         np.testing.assert_allclose(
             run.probes["pressure"], probes["pressure"], rtol=0, atol=1e-6
         )
+    # a second --restart into the same DIR would overwrite that run: refused
+    assert emps(*go_on) == 2
+    assert "already exists" in capsys.readouterr().err
+    capsys.readouterr()
+    assert emps("info", str(continued)) == 0
+    info = capsys.readouterr().out
+    assert "case dam_break_2d" in info and "scheme paper" in info
+    assert "frames: 5, t = 0 to 0.04 s" in info
+    assert f"probes: {steps} samples of 1 step(s)" in info and "inside" in info
+
+
+def test_restart_target(tmp_path):
+    """Without --out the run file itself is continued; --out names a copy."""
+    run = tmp_path / "run.h5"
+    run.write_bytes(b"frames")
+    assert commands.continued_file(run, None) == run
+    assert commands.continued_file(run, tmp_path) == run  # OUT/run.h5 is it
+    copy = commands.continued_file(run, tmp_path / "d")
+    assert copy == tmp_path / "d" / "run.h5" and copy.read_bytes() == b"frames"
 
 
 def test_unstable_run_keeps_frames_and_exits_nonzero(tmp_path, capsys):
@@ -134,3 +159,36 @@ def test_cli_rejects_bad_input(tmp_path, capsys):
         io.open_run(other)
     assert emps("cases") == 0
     assert "dam_break_2d" in capsys.readouterr().out
+
+
+# the command's configuration errors, in a fresh interpreter that must not
+# have imported JAX by the time it answers (so it answers at once)
+_NO_JAX = """
+import sys
+from emps_jax import cli
+rc = cli.main(sys.argv[1:])
+assert "jax" not in sys.modules, "JAX was imported before the error"
+sys.exit(rc)
+"""
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["run", "dam_break_2d", "--set", "numerics.bogus=1"], ["numerics.bogus"]),
+        (["run", "BROKEN"], ["BROKEN", "line 2, column 5"]),
+        (["run", "--restart", "MISSING"], ["no such run file", "MISSING"]),
+    ],
+)
+def test_configuration_errors_come_before_jax(tmp_path, argv, words):
+    broken = tmp_path / "broken.toml"
+    broken.write_text("[scene]\nx = \n")
+    subs = {"BROKEN": str(broken), "MISSING": str(tmp_path / "missing.h5")}
+    argv = [subs.get(a, a) for a in argv]
+    words = [subs.get(w, w) for w in words]
+    done = subprocess.run(
+        [sys.executable, "-c", _NO_JAX, *argv], capture_output=True, text=True
+    )
+    assert done.returncode == 2, done.stderr
+    for w in words:
+        assert w in done.stderr
