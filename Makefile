@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN = $(VENV)/bin
 
-.PHONY: demo test lint bench validate
+.PHONY: demo test lint bench validate docs
 
 $(BIN)/emps: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -20,6 +20,7 @@ demo: $(BIN)/emps
 test: $(BIN)/emps
 	$(BIN)/ruff format --check .
 	$(BIN)/ruff check .
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
 	$(BIN)/python -m pytest -q
 
 lint: $(BIN)/emps
@@ -32,3 +33,7 @@ validate: $(BIN)/emps
 
 bench: $(BIN)/emps
 	$(BIN)/python experiments/bench/bench.py
+
+# the documentation site into site/ (warnings are errors)
+docs: $(BIN)/emps
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict

@@ -31,9 +31,9 @@ class ConfigError(ValueError):
 class Block:
     """An axis-aligned box [min, max], m; ``density`` (kg/m^3) for bodies."""
 
-    min: tuple[float, ...]
-    max: tuple[float, ...]
-    density: float = 0.0
+    min: tuple[float, ...]  # m, the lower corner (d numbers)
+    max: tuple[float, ...]  # m, the upper corner
+    density: float = 0.0  # kg/m^3 of a rigid body; unused by fluid and obstacles
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,12 +42,12 @@ class Scene:
     0 and its inner walls at 0 and ``tank[k]``; its top is open unless
     ``closed_top``. ``fluid`` blocks are water, ``obstacles`` solid walls."""
 
-    dim: int = 2
-    tank: tuple[float, ...] = (0.8, 0.2)
-    fluid: tuple[Block, ...] = ()
-    obstacles: tuple[Block, ...] = ()
+    dim: int = 2  # 2 or 3
+    tank: tuple[float, ...] = (0.8, 0.2)  # m, inner size (d numbers)
+    fluid: tuple[Block, ...] = ()  # water blocks {min, max}
+    obstacles: tuple[Block, ...] = ()  # fixed solid boxes (wall and dummy particles)
     bodies: tuple[Block, ...] = ()  # rigid boxes {min, max, density}
-    closed_top: bool = False
+    closed_top: bool = False  # a lid of wall particles on the tank
     headroom: float = (
         0.0  # m above the tank top that splashes may reach; 0: tank height
     )
@@ -89,7 +89,7 @@ class Numerics:
     allow_unstable_dt: bool = False  # pass the guard (stability studies only)
     wall_layers: int = 2  # wall particles with pressure, in layers
     collision_distance: float = 0.85  # in l0; 0 disables the guard
-    restitution: float = 0.2
+    restitution: float = 0.2  # of the collision guard: approaching pairs keep 20 %
     skin: float = 0.6  # Verlet skin, in l0
     capacity_multiplier: float = 1.3  # neighbour list head room
     neighbour_builder: str = (
@@ -120,14 +120,14 @@ class Bridge:
     ``bridge.LAB_SCALE`` (1:50 Froude scale of ``bridge.FULL_SCALE``).
     """
 
-    enabled: bool = False
+    enabled: bool = False  # generate the bridge, its water and its bore
     # superstructure cross-section (in the x-vertical plane)
     x: float = 1.2  # upstream edge of the deck
     deck_width: float = 0.18  # B, along the flow
     slab_thickness: float = 0.005  # at least one particle layer
-    girders: int = 4
+    girders: int = 4  # I-girders under the slab, evenly spaced
     girder_depth: float = 0.035  # below the slab: web + bottom flange
-    flange_width: float = 0.008
+    flange_width: float = 0.008  # bottom flange, along the flow
     flange_layers: int = 1  # bottom-flange thickness, particle layers
     web_layers: int = 1  # web thickness, particle layers
     overhang: float = 0.02  # deck edge to the outer girder's web centre
@@ -135,7 +135,7 @@ class Bridge:
     mass_per_length: float = 4.0  # kg per m of bridge length (slab, girders, pavement)
     # along the bridge axis (3D)
     spans: int = 5
-    span_length: float = 0.6
+    span_length: float = 0.6  # between supports
     pier: bool = True  # piers under the supports (2D: a wall across the channel)
     pier_length: float = 0.04  # along the flow
     pier_width: float = 0.04  # along the bridge axis (3D)
@@ -154,14 +154,14 @@ class Probe:
     """A pressure sensor (``[[output.probes]]``): the mean pressure of the
     fluid and wall particles within ``radius`` of ``point``, Pa (0: dry)."""
 
-    point: tuple[float, ...]
+    point: tuple[float, ...]  # m, the sensor's centre (d numbers)
     radius: float = 0.0  # m; 0: 1.5 l0
     name: str = ""  # "": probe<k>
 
 
 @dataclasses.dataclass(frozen=True)
 class Output:
-    dir: str = "runs/out"
+    dir: str = "runs/out"  # where run.h5 goes (emps run --out overrides it)
     plot: bool = True  # write snapshot.png at the end of a run
     # pressure sensors, recorded with the bodies' loads at the probe rate
     probes: tuple[Probe, ...] = ()

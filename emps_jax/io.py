@@ -1,6 +1,6 @@
 """Run files: one HDF5 file per run (h5py), written on the host, never under jit.
 
-Layout (README "Run file"):
+Layout (docs/run-file.md):
     /                attrs: dim, l0, dt, save_every, n_particles, config (TOML text),
                      emps_jax_version
     particles/tag    (N,) int8, attr ``names``: tag names by value

@@ -1,4 +1,4 @@
-"""README pictures of the dam break and of the dam break with a body, drawn by
+"""The docs pictures of the dam break and of the dam break with a body, drawn by
 ``emps_jax.render`` from runs of the built-in cases.
 
     python experiments/pictures/pictures.py [--quick] [--only dam_break_body]
