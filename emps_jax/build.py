@@ -21,7 +21,7 @@ from .config import Config, ConfigError
 from .fluid import row_counts
 from .neighbours import Neighbours, builder_for
 from .params import Params, Static
-from .state import Particles, State
+from .state import Particles, State, Tag
 
 
 class Timing(NamedTuple):
@@ -185,6 +185,9 @@ def make_params(cfg: Config, sp: scene.SceneParticles, tm: Timing, bodies, beari
         collision_distance=arr(nu.collision_distance * l0),
         restitution=arr(nu.restitution),
         runaway_speed=arr(nu.runaway_speed * tm.u_max),
+        max_dropped=jnp.asarray(
+            int(nu.max_dropped * np.count_nonzero(sp.tag == Tag.FLUID)), jnp.int32
+        ),
         domain_lo=arr(sp.domain_lo),
         domain_hi=arr(sp.domain_hi),
         bodies=bodies,
@@ -218,6 +221,7 @@ def initial_state(sp: scene.SceneParticles, com, held, load, dtype) -> State:
         torque=jnp.zeros((len(held), 3), f64),
         bearings=bearings.Bearings.create(held, f64, load=load),
         pressure_force=jnp.zeros((len(held), 3), f64),
+        dropped=jnp.zeros((), jnp.int32),
     )
 
 
@@ -260,6 +264,7 @@ def build(cfg: Config, dt: float | None = None) -> Assembly:
         continuity=nu.scheme == "stabilised",
         diffusion=nu.scheme == "stabilised" and nu.density_diffusion > 0,
         shifting=nu.scheme == "stabilised" and nu.shifting > 0,
+        drop_escaped=nu.on_escape == "drop",
     )
     neighbours = Neighbours(
         cutoff=static.cutoff,

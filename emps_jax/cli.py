@@ -82,6 +82,15 @@ def _run(args) -> int:
         f"{stats['particle_steps_per_s'] / 1e6:.2f} M particle-steps/s "
         f"(compile included), {stats['reallocations']} neighbour reallocations"
     )
+    dropped = int(sim.state.dropped)
+    if dropped:
+        fluid = sim.particles.counts.get("fluid", 0)
+        print(
+            f"emps: {dropped} fluid particles ({100 * dropped / fluid:.2g} % of the "
+            f"fluid) left the domain and were dropped (numerics.on_escape = "
+            f"{cfg.numerics.on_escape!r}; the run stops past numerics.max_dropped = "
+            f"{cfg.numerics.max_dropped:g}); frames/dropped counts them per frame"
+        )
     weight = np.asarray(sim.params.bodies.mass) * cfg.physics.g
     unit = " per m of bridge" if dim == 2 else ""
     for line in bearings.summary(

@@ -236,9 +236,11 @@ def info_lines(run) -> list[str]:
     tags = ", ".join(f"{c} {n}" for n, c in zip(TAG_NAMES, counts, strict=True) if c)
     lines = [f"{run.path}: {case}", f"particles: {run.n_particles} ({tags})"]
     if run.n_frames:
+        dropped = int(run.frame(-1).dropped)
         lines.append(
             f"frames: {run.n_frames}, t = {run.times[0]:.4g} to {run.times[-1]:.4g} s "
             f"(steps {int(run.steps[0])} to {run.last_step}, every {run.save_every})"
+            + (f"; {dropped} fluid particles dropped by the last" if dropped else "")
         )
     else:
         lines.append("frames: none")

@@ -96,6 +96,14 @@ class Numerics:
         "auto"  # strips | jax-md | auto: strips from 20 000 particles
     )
     runaway_speed: float = 4.0  # in u_max: a faster particle stops the run
+    # a fluid particle that leaves the domain (spray over a wall or the
+    # headroom): drop, made inactive and counted while the run goes on (as
+    # DualSPHysics excludes them: one droplet should not end a 3D run); stop:
+    # the run stops at once with the escape message
+    on_escape: str = "drop"  # drop | stop
+    # the run stops anyway once more than this fraction of its fluid
+    # particles has been dropped: losing that much water changes the flow
+    max_dropped: float = 0.01
 
 
 @dataclasses.dataclass(frozen=True)
@@ -509,6 +517,15 @@ def validate(cfg: Config) -> None:
             raise ConfigError(
                 f"numerics.{key} must be >= 0 (0 switches it off), got {getattr(nu, key)}"
             )
+    if nu.on_escape not in ("drop", "stop"):
+        raise ConfigError(
+            f"numerics.on_escape must be drop or stop, got {nu.on_escape!r}"
+        )
+    if not 0 <= nu.max_dropped < 1:
+        raise ConfigError(
+            f"numerics.max_dropped must lie in [0, 1) (a fraction of the fluid "
+            f"particles), got {nu.max_dropped}"
+        )
     if nu.pressure_density not in ("rho0", "local"):
         raise ConfigError(
             f"numerics.pressure_density must be rho0 or local, got {nu.pressure_density!r}"

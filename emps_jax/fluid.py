@@ -92,6 +92,9 @@ def make_step(
             n = displaced_density(static, params, x_star, x_new, n, nbr.idx, pt.tag)
         surface = surface_pressure_force(static, x_star, p, nbr.idx, pt.tag)
         new = pt.replace(x=x_new, v=v_new, p=p, n=n)
+        dropped = state.dropped
+        if static.drop_escaped:  # spray that left the domain leaves the run
+            new, dropped = drop_escaped(new, params, dropped)
         error = detect_errors(new, params)
         if not update_list:
             error = error | stale_list(neighbours, new, nbr)
@@ -107,6 +110,7 @@ def make_step(
             torque=torque,
             bearings=held,
             pressure_force=surface.astype(state.pressure_force.dtype),
+            dropped=dropped,
         ), nbr
 
     return step
@@ -406,6 +410,28 @@ def row_counts(tag: np.ndarray) -> tuple[int, int] | None:
 def _pad3(a):
     """(M, d) -> (M, 3) with zero z in 2D."""
     return jnp.pad(a, ((0, 0), (0, 3 - a.shape[1])))
+
+
+def drop_escaped(pt: Particles, params: Params, dropped):
+    """Make the fluid particles outside the domain inactive: tag INACTIVE,
+    at rest, P = n = 0, parked at the nearest point of the domain box (so the
+    neighbour search keeps its grid); they take part in no sum from then on.
+    If that would take the count past ``params.max_dropped``, none is
+    dropped and ``detect_errors`` stops the run with the escape message.
+    Bodies, walls and dummies are never dropped. Returns (particles, count)."""
+    lo, hi = params.domain_lo, params.domain_hi
+    out = (pt.tag == Tag.FLUID) & jnp.any((pt.x < lo) | (pt.x > hi), axis=1)
+    count = dropped + jnp.sum(out, dtype=jnp.int32)
+    out = out & (count <= params.max_dropped)
+    gone = out[:, None]
+    new = pt.replace(
+        x=jnp.where(gone, jnp.clip(pt.x, lo, hi), pt.x),
+        v=jnp.where(gone, 0.0, pt.v),
+        p=jnp.where(out, 0.0, pt.p),
+        n=jnp.where(out, 0.0, pt.n),
+        tag=jnp.where(out, jnp.int8(Tag.INACTIVE), pt.tag),
+    )
+    return new, jnp.where(count <= params.max_dropped, count, dropped)
 
 
 def detect_errors(pt: Particles, params: Params):

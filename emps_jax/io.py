@@ -7,6 +7,10 @@ Layout (docs/run-file.md):
     frames/t         (F,) s          frames/step  (F,) int
     frames/x         (F, N, d) m     frames/v     (F, N, d) m/s
     frames/p         (F, N) Pa       frames/n     (F, N) number density
+    frames/tag       (F, N) int8, each particle's tag in that frame (a fluid
+                     particle dropped for leaving the domain is ``inactive``)
+    frames/dropped   (F,) int, fluid particles dropped so far
+                     (files written before these two: particles/tag, 0)
     bodies/x         (F, B, 3) m centre of mass      bodies/q (F, B, 4) (w, x, y, z)
     bodies/v, omega  (F, B, 3)       bodies/force, torque (F, B, 3) eqs. (13), (14)
                      (force, torque: averaged over the steps since the previous frame)
@@ -50,6 +54,7 @@ from .selection import check_frames
 from .state import TAG_NAMES
 
 FRAME_FIELDS = ("x", "v", "p", "n")
+TAG_FIELDS = ("tag", "dropped")  # (F, N) and (F,): which particles are dropped
 BODY_FIELDS = ("x", "q", "v", "omega", "force", "torque")
 PER_BODY_FIELDS = ("held", "peak_uplift", "peak_horizontal")
 LOAD_FIELD = "load"  # (F, B, 3) the filtered load of (16)
@@ -71,7 +76,8 @@ class Frame:
     In 2D forces are per metre of depth (N/m, torques N m/m).
 
     x: (N, d) position, m.  v: (N, d) velocity, m/s.  p: (N,) pressure, Pa (8).
-    n: (N,) number density (9), unitless.
+    n: (N,) number density (9), unitless.  tag: (N,) int8 ``state.Tag`` in
+    this frame.  dropped: () int, fluid particles dropped so far.
     step: () int, steps since t = 0 (t = step dt).
     error: () int ``state.Error`` flags.  error_step: () int, the first step
     with an error (-1: none). (A run file keeps only frames before an error:
@@ -91,6 +97,8 @@ class Frame:
     v: Any
     p: Any
     n: Any
+    tag: Any
+    dropped: Any
     step: Any
     error: Any
     error_step: Any
@@ -179,6 +187,10 @@ class RunWriter:
                 dtype=dtype,
                 chunks=(1, *shape),
             )
+        g.create_dataset(
+            "tag", shape=(0, n), maxshape=(None, n), dtype="i1", chunks=(1, n)
+        )
+        g.create_dataset("dropped", shape=(0,), maxshape=(None,), dtype="i8")
         nb = 0 if bodies is None else int(bodies.mass.shape[0])
         if nb:
             b = f.create_group("bodies")
@@ -237,6 +249,9 @@ class RunWriter:
         g["step"][f0:] = step
         g["t"][f0:] = step.astype(float) * self.dt
         for name in FRAME_FIELDS:
+            g[name][f0:] = getattr(frames, name)
+        for name in TAG_FIELDS if "tag" in g else ():  # not in older files
+            g[name].resize(f0 + k, axis=0)
             g[name][f0:] = getattr(frames, name)
         if "bodies" in self.f:
             b = self.f["bodies"]
@@ -356,6 +371,8 @@ class Run:
                 f"{self.path} is an incomplete emps-jax run ({e})"
             ) from None
         self.n_frames = len(self.times)
+        for name in TAG_FIELDS if "tag" in f["frames"] else ():
+            self.n_frames = min(self.n_frames, f["frames"][name].shape[0])
         if self.bodies:  # a run killed between writing frames/* and bodies/*
             self.n_frames = min(self.n_frames, len(self.bodies["x"]))
         self.times = self.times[: self.n_frames]
@@ -390,6 +407,10 @@ class Run:
         step = self.steps[k]
         out = {name: g[name][k] for name in FRAME_FIELDS}
         out.update(step=step, error=np.int32(0), error_step=np.int32(-1))
+        if "tag" in g:
+            out.update(tag=g["tag"][k], dropped=g["dropped"][k])
+        else:  # a file written before particles could be dropped
+            out.update(tag=self.tag, dropped=np.int64(0))
         b = self.bodies
         if b:
             for name in (*BODY_FIELDS, *PER_BODY_FIELDS, LOAD_FIELD):

@@ -46,7 +46,8 @@ class Static:
     (``numerics.scheme = "stabilised"``) instead of summed by (9) at every
     step; walls and bodies keep (9).  diffusion, shifting: the density
     diffusion and the particle shifting are on (stabilised scheme,
-    coefficient > 0).
+    coefficient > 0).  drop_escaped: a fluid particle that leaves the domain
+    is made inactive instead of stopping the run (``numerics.on_escape``).
     """
 
     dim: int
@@ -64,6 +65,7 @@ class Static:
     continuity: bool = False
     diffusion: bool = False
     shifting: bool = False
+    drop_escaped: bool = False
 
     @property
     def cutoff(self) -> float:
@@ -84,6 +86,8 @@ class Params:
     lattice references of (7), (6) and (3) at their radii.
     collision_distance: m.  restitution: of the collision guard.
     runaway_speed: m/s, a faster particle raises ``Error.RUNAWAY``.
+    max_dropped: () the most fluid particles that may be dropped
+    (``Static.drop_escaped``); one more raises ``Error.ESCAPED``.
     domain_lo, domain_hi: (d,) m, the box particles must stay in.
     bodies: mass properties and particle offsets (``rigid.BodyParams``).
     bearings: capacities and load filter (``bearings.BearingParams``).
@@ -103,6 +107,7 @@ class Params:
     collision_distance: Array
     restitution: Array
     runaway_speed: Array
+    max_dropped: Array
     domain_lo: Array
     domain_hi: Array
     bodies: BodyParams

@@ -87,11 +87,12 @@ class RunView:
         fluid positions (M, d) for the surface, the bodies' (B, 2) positions."""
         fr = self.run.frame(k)
         x = fr.x
-        xf = x[self.fluid]
+        fluid = fr.tag == Tag.FLUID  # not the particles dropped by frame k
+        xf = x[fluid]
         if color == "pressure":
-            val = fr.p[self.fluid]
+            val = fr.p[fluid]
         else:
-            val = np.linalg.norm(fr.v[self.fluid], axis=-1)
+            val = np.linalg.norm(fr.v[fluid], axis=-1)
         ok = np.isfinite(xf).all(axis=1)
         out = {"t": float(self.t[k]), "fluid_x": xf[ok], "value": np.asarray(val)[ok]}
         xb = x[self.body]
@@ -110,9 +111,10 @@ class RunView:
         hi = np.full(2, -np.inf)
         if len(self.walls):
             lo, hi = self.walls.min(0), self.walls.max(0)
-        moving = self.fluid | self.body
         for k in frames:
-            p = self._project(self.run.frame(k).x[moving])
+            fr = self.run.frame(k)
+            moving = (fr.tag == Tag.FLUID) | (fr.tag == Tag.RIGID)
+            p = self._project(fr.x[moving])
             p = p[np.isfinite(p).all(axis=1)]
             if len(p):
                 lo, hi = np.minimum(lo, p.min(0)), np.maximum(hi, p.max(0))

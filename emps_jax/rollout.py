@@ -280,6 +280,8 @@ def frame_of(s: State, loads=None) -> io.Frame:
         v=pt.v,
         p=pt.p,
         n=pt.n,
+        tag=pt.tag,
+        dropped=s.dropped,
         step=s.step,
         error=s.error,
         error_step=s.error_step,
@@ -384,7 +386,8 @@ class Simulation:
         """Continue from a saved frame (``io.Frame``, no leading axis)."""
         s, dtype = self.state, self.state.particles.x.dtype
         pt = s.particles.replace(
-            **{k: jnp.asarray(getattr(frame, k), dtype) for k in ("x", "v", "p", "n")}
+            **{k: jnp.asarray(getattr(frame, k), dtype) for k in ("x", "v", "p", "n")},
+            tag=jnp.asarray(frame.tag, jnp.int8),
         )
         f = s.bodies.x.dtype
         bodies = dataclasses.replace(
@@ -406,6 +409,7 @@ class Simulation:
         self.state = s.replace(
             particles=pt,
             step=jnp.asarray(frame.step, jnp.int32),
+            dropped=jnp.asarray(frame.dropped, jnp.int32),
             bodies=bodies,
             bearings=bearings,
         )
@@ -647,6 +651,12 @@ class Simulation:
                 f"{where} left the domain {np.round(lo, 4).tolist()}..{np.round(hi, 4).tolist()} m "
                 "(raise scene.headroom if it is a real splash)"
             )
+            if nu.on_escape == "drop":
+                parts.append(
+                    f"{int(frames.dropped[k])} fluid particles had been dropped already, "
+                    f"the most numerics.max_dropped = {nu.max_dropped:g} of the fluid "
+                    f"allows ({int(self.params.max_dropped)})"
+                )
         return (
             f"run stopped at t = {t:.4g} s (step {int(frames.error_step[k])}): "
             + "; ".join(parts)

@@ -76,6 +76,8 @@ class State:
     pressure_force: (B, 3) N, the fluid pressure integrated over each body's
     wetted surface in the last step (``fluid.surface_pressure_force``), a
     second estimate of F beside the momentum exchange of (13).
+    dropped: () int32 fluid particles made inactive so far because they
+    left the domain (``numerics.on_escape = "drop"``).
     """
 
     particles: Particles
@@ -88,6 +90,7 @@ class State:
     torque: Array
     bearings: Bearings
     pressure_force: Array
+    dropped: Array
 
     def replace(self, **changes) -> State:
         return dataclasses.replace(self, **changes)

@@ -9,7 +9,7 @@ import pytest
 
 from emps_jax import config, fluid, kernels
 from emps_jax.rollout import Simulation
-from emps_jax.state import Tag
+from emps_jax.state import Error, Tag
 
 
 def test_pressure_is_c2_times_the_density_excess_of_9_and_never_negative():
@@ -97,3 +97,63 @@ def test_the_p_i_plus_p_j_gradient_conserves_momentum():
     print("largest |grad P|", scale, "sum over particles", total)
     assert scale > 1e3
     assert np.all(np.abs(total) < 1e-12 * scale * n)
+
+
+def small_column(*overrides):
+    cfg = config.load(
+        "dam_break_2d",
+        ["numerics.l0=0.0057", "time.t_end=0.02", "output.plot=false", *overrides],
+    )
+    return Simulation.from_config(cfg)
+
+
+def thrown_out(sim):
+    """The state after one step with a fluid particle k from the middle of
+    the column then placed outside the domain; returns (state, list, k,
+    the step, k's place in the column)."""
+    step = jax.jit(fluid.make_step(sim.static, sim.neighbours))
+    state, nbr = step(sim.params, sim.state, sim.allocate(sim.state, 0))
+    fl = np.nonzero(np.asarray(sim.particles.tag) == Tag.FLUID)[0]
+    k = int(fl[len(fl) // 2])
+    inside = state.particles.x[k]
+    x = state.particles.x.at[k, 0].set(-1.0)
+    state = state.replace(particles=state.particles.replace(x=x))
+    return state, sim.neighbours.rebuild(x, nbr), k, step, inside
+
+
+def test_an_escaped_particle_is_dropped_and_takes_part_in_no_sum():
+    sim = small_column()
+    state, nbr, k, step, inside = thrown_out(sim)
+    state, nbr = step(sim.params, state, nbr)
+    pt = state.particles
+    assert int(state.error) == 0 and int(state.dropped) == 1
+    assert int(pt.tag[k]) == Tag.INACTIVE and float(jnp.abs(pt.v[k]).max()) == 0.0
+    lo, hi = sim.params.domain_lo, sim.params.domain_hi
+    assert bool(jnp.all((pt.x[k] >= lo) & (pt.x[k] <= hi)))  # parked in the box
+
+    # moved back into the middle of the water, it still changes no other
+    # particle's step: it is in their lists but in none of their sums
+    def next_step(x_k, tag_k):
+        p = pt.replace(x=pt.x.at[k].set(x_k), tag=pt.tag.at[k].set(tag_k))
+        s = state.replace(particles=p)
+        return step(sim.params, s, sim.neighbours.rebuild(p.x, nbr))[0].particles
+
+    others = np.arange(len(pt.tag)) != k
+    parked = next_step(pt.x[k], Tag.INACTIVE)
+    amid = next_step(inside, Tag.INACTIVE)
+    alive = next_step(inside, Tag.FLUID)  # the control: a fluid particle there
+    for name in ("x", "v", "p", "n"):
+        a, b = getattr(parked, name)[others], getattr(amid, name)[others]
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13, err_msg=name)
+    assert float(jnp.abs(alive.p[others] - parked.p[others]).max()) > 1.0
+
+
+@pytest.mark.parametrize(
+    "overrides", [["numerics.on_escape='stop'"], ["numerics.max_dropped=0"]]
+)
+def test_escape_stops_the_run_when_dropping_is_off_or_used_up(overrides):
+    sim = small_column(*overrides)
+    state, nbr, k, step, _ = thrown_out(sim)
+    state, _ = step(sim.params, state, nbr)
+    assert int(state.error) & Error.ESCAPED and int(state.dropped) == 0
+    assert int(state.particles.tag[k]) == Tag.FLUID

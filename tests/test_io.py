@@ -27,6 +27,8 @@ def frames(rng, n_frames=F, fail_at=1) -> io.Frame:
         v=r(N, D),
         p=r(N),
         n=r(N),
+        tag=np.tile(np.arange(N, dtype=np.int8) % 4, (n_frames, 1)),
+        dropped=np.zeros(n_frames, np.int64),
         step=step,
         error=np.zeros(n_frames, np.int32),
         error_step=np.full(n_frames, -1, np.int32),
@@ -197,3 +199,17 @@ def test_sensor_pressure_is_the_mean_over_wet_particles_in_reach():
     got = sensor_pressures(x, tag, p, points, jnp.asarray([0.015, 0.001, 0.01]))
     # the dummy is never a sensor's particle; a dry sensor reads 0
     np.testing.assert_allclose(np.asarray(got), [200.0, 7.0, 0.0])
+
+
+def test_file_without_frame_tags_reads_its_particle_tags(tmp_path):
+    """Run files written before particles could be dropped have no
+    frames/tag or frames/dropped: every frame has the particles' tags."""
+    cfg = config.load("dam_break_body_2d", ["numerics.l0=0.0057"])
+    fr = frames(np.random.default_rng(3))
+    tag = write(tmp_path / "run.h5", cfg, fr)
+    with h5py.File(tmp_path / "run.h5", "a") as f:
+        del f["frames/tag"], f["frames/dropped"]
+    with io.Run.open(tmp_path / "run.h5") as run:
+        assert run.n_frames == F
+        np.testing.assert_array_equal(run.frame(1).tag, tag)
+        assert run.frame(1).dropped == 0
