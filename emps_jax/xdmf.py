@@ -3,7 +3,8 @@
 ``write_xdmf(RUN.h5)`` writes, beside ``RUN.h5``:
 
 * ``RUN.xdmf``: every particle of every frame as a Polyvertex grid in a
-  temporal collection, with the attributes ``tag`` (int8, ``state.Tag``),
+  temporal collection, with the attributes ``tag`` (int8, ``state.Tag``, of
+  that frame: a dropped particle is inactive),
   ``pressure`` (Pa), ``speed`` (m/s) and ``number_density``;
 * ``RUN_bodies.xdmf`` where the run has rigid bodies: each body's centre of
   mass as a point per frame, with ``body`` (index), ``velocity``,
@@ -170,7 +171,10 @@ def write_xdmf(run_path) -> Path:
             "rebuilt by emps_jax.xdmf.write_xdmf"
         )
         g.create_dataset("vertices", data=np.arange(n, dtype=np.int32).reshape(n, 1))
-        for name in ("x", "p", "n"):
+        # each frame's tags where the file has them (a dropped particle is
+        # inactive from its frame on), else the particles' tags
+        per_frame_tag = "frames/tag" in f
+        for name in ("x", "p", "n", *(("tag",) if per_frame_tag else ())):
             _frame_views(f, f"frames/{name}", f"{VIEWS}/{name}", n_frames)
         _frame_views(f, SPEED, f"{VIEWS}/speed", n_frames)
         root, coll = _document("particles")
@@ -178,7 +182,8 @@ def write_xdmf(run_path) -> Path:
             grid = _point_grid(
                 coll, k, t[k], h5name, g["vertices"], g[f"x/{k:06d}"], dim
             )
-            _attribute(grid, "tag", h5name, f["particles/tag"])
+            tag = g[f"tag/{k:06d}"] if per_frame_tag else f["particles/tag"]
+            _attribute(grid, "tag", h5name, tag)
             for label, name in (
                 ("pressure", "p"),
                 ("speed", "speed"),
