@@ -149,6 +149,12 @@ def add_parsers(sub) -> None:
         default="pressure",
         help="what colours the fluid (default pressure)",
     )
+    ren.add_argument(
+        "--style",
+        choices=("particles", "surface"),
+        help="particles coloured by --color, or (3D) shaded marching-cubes "
+        "surfaces as in the paper (default: surface in 3D, particles in 2D)",
+    )
     ren.add_argument("--no-animation", action="store_true", help="no GIF")
     ren.add_argument(
         "--fps", type=_positive, default=10.0, help="animation frames per second"
@@ -202,6 +208,7 @@ def _render(args) -> int:
         args.out,
         frames if args.frames is not None else None,
         color=args.color,
+        style=args.style,
         animation=not args.no_animation,
         fps=args.fps,
         progress=not args.quiet,

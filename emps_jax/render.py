@@ -39,6 +39,7 @@ SURFACE_COLOR = (
     "magenta"  # the free-surface line (2D); not in viridis, not the bodies' red
 )
 COLORS = ("pressure", "speed")
+STYLES = ("particles", "surface")
 _LABEL = {"pressure": "pressure (Pa)", "speed": "speed (m/s)"}
 
 
@@ -75,7 +76,8 @@ class RunView:
             # leave out the side walls (y outside the tank), keep floor, ends, piers
             y = x0[:, 1]
             solid &= (y > 0) & (y < float(self.tank[1]))
-        self.walls = self._project(x0[solid])
+        self.solid_x = x0[solid]  # (M, d) m, the walls drawn
+        self.walls = self._project(self.solid_x)
         self.tank_walls = surface.Walls.from_run(self.run)  # for the free surface
 
     def _project(self, x: np.ndarray) -> np.ndarray:
@@ -290,8 +292,13 @@ def render_run(
     width_px: int = 900,
     gif_width_px: int = 560,
     progress: bool = False,
+    style: str | None = None,
 ) -> dict:
     """Render a run file (a path or an ``io.Run``).
+
+    style: "particles" (coloured by ``color``) or "surface" (3D only: the
+    shaded marching-cubes pictures of ``render_surface``); default: surface
+    in 3D, particles in 2D.
 
     frames: snapshot frames (default 5 spread over the run); the animation
     runs over ``animation_frames`` (default: ``frames`` when more than one was
@@ -302,8 +309,16 @@ def render_run(
     """
     if color not in COLORS:
         raise ValueError(f"color must be one of {', '.join(COLORS)}, got {color!r}")
+    if style not in (None, *STYLES):
+        raise ValueError(f"style must be one of {', '.join(STYLES)}, got {style!r}")
     with io.reading(run_path) as run:
         view = RunView(run)
+        style = style or ("surface" if view.dim == 3 else "particles")
+        if style == "surface" and view.dim != 3:
+            raise ValueError(
+                f"{run.path} is a 2D run: --style surface draws 3D runs "
+                "(2D pictures show the free surface as a line)"
+            )
         run_path = run.path
         if out_dir is None:
             out_dir = run_path.parent / "render"
@@ -323,8 +338,21 @@ def render_run(
             check_frames([0], n, run_path)  # the "no frames" message
         anim = anim if animation and len(anim) > 1 else []
         drawn = sorted(set(snaps) | set(anim))
-        extent = view.extent(drawn)
-        vmax = view.value_limit(drawn, color)
+        if style == "surface":
+            from . import render_surface
+
+            extent = render_surface.extent_3d(view, drawn)
+
+            def painter_of(width):
+                w, h = render_surface.picture_size(extent, width)
+                return render_surface.SurfacePainter(view, extent, w, h)
+        else:
+            extent = view.extent(drawn)
+            vmax = view.value_limit(drawn, color)
+
+            def painter_of(width):
+                return Painter(view, extent, color, vmax, width_px=width)
+
         todo = len(snaps) + len(anim)
         bar = None
         if progress:
@@ -332,7 +360,7 @@ def render_run(
 
             bar = tqdm(total=todo, desc="render", unit="frame")
         out: dict = {"snapshots": [], "animation": None, "forces": None}
-        painter = Painter(view, extent, color, vmax, width_px=width_px)
+        painter = painter_of(width_px)
         try:
             for k in snaps:
                 painter.draw(k)
@@ -344,7 +372,7 @@ def render_run(
         if anim:
             from PIL import Image
 
-            painter = Painter(view, extent, color, vmax, width_px=gif_width_px)
+            painter = painter_of(gif_width_px)
             images = []
             try:
                 for k in anim:

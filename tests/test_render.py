@@ -173,3 +173,52 @@ def test_commands_work_and_refuse_bad_input(body_run, tmp_path, capsys, command)
             emps(command, body_run, "--color", "vorticity")
         assert e.value.code == 2
         assert "invalid choice: 'vorticity'" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def run_3d(tmp_path_factory):
+    path, _ = state_run_file(
+        tmp_path_factory.mktemp("render3d") / "run.h5",
+        "dam_break_body_3d",
+        ["output.plot=false"],
+        1,
+    )
+    return path
+
+
+def test_3d_frames_are_shaded_surfaces_of_fluid_solids_and_bodies(run_3d, tmp_path):
+    """The 3D picture: the water column blue, the floor grey, the box red
+    at the pixels where the camera sees them, the background white."""
+    from emps_jax import render_surface
+
+    out = render.render_run(run_3d, tmp_path, [0], animation=False)
+    img = np.asarray(Image.open(out["snapshots"][0]).convert("RGB")).astype(int)
+    with io.Run.open(run_3d) as run:
+        view = render.RunView(run)
+        fr = run.frame(0)
+        extent = render_surface.extent_3d(view, [0])
+        w, h = render_surface.picture_size(extent, 900)
+        painter = render_surface.SurfacePainter(view, extent, w, h)
+        painter.draw(0)
+        assert painter.rgb().shape == img.shape
+        fluid = fr.x[fr.tag == Tag.FLUID]
+        body = fr.x[fr.tag == Tag.RIGID]
+        floor = fr.x[fr.tag == Tag.WALL]
+        lo, hi = fluid.min(0), fluid.max(0)
+        top = [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2] + view.l0 / 2]
+        box = [*body[:, :2].mean(0), body[:, 2].max() + view.l0 / 2]
+        far = floor[(floor[:, 2] < 0) & (floor[:, 0] > 0.8 * floor[:, 0].max())]
+        bed = [far[:, 0].mean(), body[:, 1].mean(), 0.0]
+        rc = np.rint(painter.to_pixel([top, box, bed])).astype(int)
+        painter.close()
+
+    def around(r, c):  # the 5 x 5 pixels around (r, c)
+        return img[r - 2 : r + 3, c - 2 : c + 3].reshape(-1, 3)
+
+    water, red, grey = (around(r, c) for r, c in rc)
+    white = img[-5:, :5].reshape(-1, 3)  # the background, below the scene
+    print("water", water.mean(0), "box", red.mean(0), "bed", grey.mean(0))
+    assert (water[:, 2] > water[:, 0] + 60).all()  # blue, shaded
+    assert (red[:, 0] > red[:, 2] + 60).any()  # the box's top is small: any
+    assert (np.ptp(grey, axis=1) < 30).all() and (grey.max(1) < 235).all()
+    assert (white >= 250).all()
