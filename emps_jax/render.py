@@ -133,7 +133,28 @@ class RunView:
         return top if top > 0 else 1.0
 
 
-class Painter:
+class Canvas:
+    """What every painter's figure ``fig`` (at ``dpi``) gives: the image of
+    the last drawn frame, a PNG of it, and closing."""
+
+    fig: plt.Figure
+    dpi: int
+
+    def rgb(self) -> np.ndarray:
+        """(H, W, 3) uint8 image of the last drawn frame."""
+        return np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
+
+    def save(self, path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.fig.savefig(path, dpi=self.dpi)
+        return path
+
+    def close(self) -> None:
+        plt.close(self.fig)
+
+
+class Painter(Canvas):
     """One matplotlib figure, redrawn frame by frame.
 
     width_px: width of the plot area, pixels (the height follows from the
@@ -220,25 +241,12 @@ class Painter:
         self.title.set_text(f"{self.view.name}  t = {fr['t']:.3f} s")
         self.fig.canvas.draw()
 
-    def rgb(self) -> np.ndarray:
-        """(H, W, 3) uint8 image of the last drawn frame."""
-        return np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
-
-    def save(self, path) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self.fig.savefig(path, dpi=self.dpi)
-        return path
-
     def to_pixel(self, points) -> np.ndarray:
         """(M, 2) plotted positions (x, vertical), m -> (M, 2) float (row, column)
         of the saved image, row 0 at the top."""
         disp = self.ax.transData.transform(np.atleast_2d(points))
         height = self.fig.bbox.height
         return np.column_stack([height - disp[:, 1], disp[:, 0]])
-
-    def close(self) -> None:
-        plt.close(self.fig)
 
 
 def default_snapshots(n_frames: int, count: int = 5) -> list[int]:

@@ -17,7 +17,6 @@ inside can be seen; the camera looks from downstream and above
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import matplotlib
 
@@ -28,7 +27,7 @@ from mpl_toolkits.mplot3d import proj3d  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
 from . import surface  # noqa: E402
-from .render import BODY_RGB  # noqa: E402
+from .render import BODY_RGB, Canvas  # noqa: E402
 from .state import Tag  # noqa: E402
 
 WATER_RGB = (64, 128, 204)
@@ -58,7 +57,7 @@ def _triangles(s: surface.Surface, rgb):
     return s.points[s.cells], shaded(s.points, s.cells, rgb)
 
 
-class SurfacePainter:
+class SurfacePainter(Canvas):
     """One matplotlib 3D figure of a 3D run (a ``render.RunView``), redrawn
     frame by frame; ``extent``: (lo, hi) (3,) m of everything drawn."""
 
@@ -132,16 +131,6 @@ class SurfacePainter:
         self.title.set_text(f"{self.view.name}  t = {t:.3f} s")
         self.fig.canvas.draw()
 
-    def rgb(self) -> np.ndarray:
-        """(H, W, 3) uint8 image of the last drawn frame."""
-        return np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
-
-    def save(self, path) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self.fig.savefig(path, dpi=self.dpi)
-        return path
-
     def to_pixel(self, points) -> np.ndarray:
         """(M, 3) positions, m -> (M, 2) float (row, column) of the saved
         image, row 0 at the top (after a ``draw``)."""
@@ -150,9 +139,6 @@ class SurfacePainter:
         disp = self.ax.transData.transform(np.column_stack([x, y]))
         height = self.fig.bbox.height
         return np.column_stack([height - disp[:, 1], disp[:, 0]])
-
-    def close(self) -> None:
-        plt.close(self.fig)
 
 
 def extent_3d(view, frames) -> tuple[np.ndarray, np.ndarray]:
