@@ -46,3 +46,24 @@ def test_notebook_runs_at_the_small_size(path, monkeypatch):
     print(f"\n{path.name}: {wall:.1f} s\n{text[-1500:]}")
     assert "size: small" in text
     assert os.environ["EMPS_NOTEBOOK_SIZE"] == "small"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_committed_notebooks_carry_their_outputs(path):
+    """Every code cell of the committed copy was executed, in order, and the
+    notebook holds at least one plot, so a code host shows it (refresh with
+    ``python notebooks/execute.py``)."""
+    nb = nbformat.read(path, as_version=4)
+    code = [c for c in nb.cells if c.cell_type == "code" and c.source.strip()]
+    counts = [c.get("execution_count") for c in code]
+    assert None not in counts, f"{path.name}: run python notebooks/execute.py"
+    assert counts == sorted(counts)
+    images = [
+        o
+        for c in code
+        for o in c.get("outputs", [])
+        if "image/png" in o.get("data", {})
+    ]
+    assert images, f"{path.name} shows no plot"
+    errors = [o for c in code for o in c.get("outputs", []) if o.output_type == "error"]
+    assert errors == []
