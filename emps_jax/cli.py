@@ -86,7 +86,8 @@ def _run(args) -> int:
     if dropped:
         fluid = sim.particles.counts.get("fluid", 0)
         print(
-            f"emps: {dropped} fluid particles ({100 * dropped / fluid:.2g} % of the "
+            f"emps: {dropped} fluid particle{'s' * (dropped != 1)} "
+            f"({100 * dropped / fluid:.2g} % of the "
             f"fluid) left the domain and were dropped (numerics.on_escape = "
             f"{cfg.numerics.on_escape!r}; the run stops past numerics.max_dropped = "
             f"{cfg.numerics.max_dropped:g}); frames/dropped counts them per frame"

@@ -247,7 +247,7 @@ def info_lines(run) -> list[str]:
         lines.append(
             f"frames: {run.n_frames}, t = {run.times[0]:.4g} to {run.times[-1]:.4g} s "
             f"(steps {int(run.steps[0])} to {run.last_step}, every {run.save_every})"
-            + (f"; {dropped} fluid particles dropped by the last" if dropped else "")
+            + (f"; fluid particles dropped by the last: {dropped}" if dropped else "")
         )
     else:
         lines.append("frames: none")

@@ -5,8 +5,10 @@ obstacles, piers) and the rigid bodies as the surfaces of their particles,
 each lit by one distant light, off screen (matplotlib's Agg backend: no
 display needed).
 
-Colours: water ``WATER_RGB``, solids ``SOLID_RGB``, bodies ``render.BODY_RGB``,
-each times a brightness 0.35 + 0.65 |n . light| of the triangle's normal n.
+Colours: water ``WATER_RGB`` (``WATER_ALPHA`` opaque, so that piers and a
+submerged deck show through), solids ``SOLID_RGB``, bodies
+``render.BODY_RGB``, each times a brightness 0.35 + 0.65 |n . light| of the
+triangle's normal n.
 The tank's side walls (y outside the tank) are left out so that the flow
 inside can be seen; the camera looks from downstream and above
 (``ELEVATION``, ``AZIMUTH``). ``SurfacePainter`` has the interface of
@@ -31,6 +33,7 @@ from .render import BODY_RGB, Canvas  # noqa: E402
 from .state import Tag  # noqa: E402
 
 WATER_RGB = (64, 128, 204)
+WATER_ALPHA = 0.6  # the water lets piers and a submerged deck show through
 SOLID_RGB = (178, 178, 170)
 LIGHT = np.array([0.35, -0.55, 0.76])  # towards the light (x, y, z)
 ELEVATION, AZIMUTH = 28.0, -62.0  # degrees: from downstream (-y) and above
@@ -39,22 +42,22 @@ SPACING = 1.0  # grid spacing of the pictures' surfaces, in l0 (coarser than
 # picture size)
 
 
-def shaded(points: np.ndarray, cells: np.ndarray, rgb) -> np.ndarray:
+def shaded(points: np.ndarray, cells: np.ndarray, rgb, alpha: float = 1.0):
     """(K, 4) RGBA face colours of triangles ``cells`` (K, 3) of ``points``
-    (M, 3): ``rgb`` times 0.35 + 0.65 |n . LIGHT|."""
+    (M, 3): ``rgb`` times 0.35 + 0.65 |n . LIGHT|, opacity ``alpha``."""
     a, b, c = (points[cells[:, k]] for k in range(3))
     n = np.cross(b - a, c - a)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
     light = LIGHT / np.linalg.norm(LIGHT)
     bright = 0.35 + 0.65 * np.abs(n @ light)
-    out = np.ones((len(cells), 4))
+    out = np.full((len(cells), 4), float(alpha))
     out[:, :3] = np.clip(bright[:, None] * np.asarray(rgb, float) / 255, 0, 1)
     return out
 
 
-def _triangles(s: surface.Surface, rgb):
+def _triangles(s: surface.Surface, rgb, alpha: float = 1.0):
     """(K, 3, 3) vertices and (K, 4) shaded colours of a 3D surface."""
-    return s.points[s.cells], shaded(s.points, s.cells, rgb)
+    return s.points[s.cells], shaded(s.points, s.cells, rgb, alpha)
 
 
 class SurfacePainter(Canvas):
@@ -114,7 +117,7 @@ class SurfacePainter(Canvas):
                 bounds=self._bounds,
                 walls=self.view.tank_walls,
             )
-            parts.append(_triangles(s, WATER_RGB))
+            parts.append(_triangles(s, WATER_RGB, WATER_ALPHA))
         body = fr.x[fr.tag == Tag.RIGID]
         if len(body):
             s = surface.reconstruct(body, l0, spacing=SPACING)
@@ -156,9 +159,9 @@ def extent_3d(view, frames) -> tuple[np.ndarray, np.ndarray]:
 
 def picture_size(extent, width_px: int) -> tuple[int, int]:
     """(width, height) pixels of a 3D picture of ``extent``: the height
-    follows the box's proportions seen from the camera, within 0.45-0.8 of
+    follows the box's proportions seen from the camera, within 0.45-0.62 of
     the width."""
     lo, hi = extent
     span = np.asarray(hi) - np.asarray(lo)
     ratio = (span[2] + 0.5 * span[1]) / max(span[0] + 0.5 * span[1], 1e-12)
-    return width_px, int(math.ceil(width_px * min(max(ratio, 0.45), 0.8)))
+    return width_px, int(math.ceil(width_px * min(max(ratio, 0.45), 0.62)))

@@ -218,7 +218,10 @@ def test_3d_frames_are_shaded_surfaces_of_fluid_solids_and_bodies(run_3d, tmp_pa
     water, red, grey = (around(r, c) for r, c in rc)
     white = img[-5:, :5].reshape(-1, 3)  # the background, below the scene
     print("water", water.mean(0), "box", red.mean(0), "bed", grey.mean(0))
-    assert (water[:, 2] > water[:, 0] + 60).all()  # blue, shaded
+    # blue (shaded, translucent over the floor)
+    assert (water[:, 2] > water[:, 0] + 40).all() and (
+        water[:, 2] > water[:, 1] + 20
+    ).all()
     assert (red[:, 0] > red[:, 2] + 60).any()  # the box's top is small: any
     assert (np.ptp(grey, axis=1) < 30).all() and (grey.max(1) < 235).all()
     assert (white >= 250).all()
