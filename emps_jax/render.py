@@ -29,11 +29,10 @@ import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 
 from . import io, surface  # noqa: E402
+from .canvas import BODY_RGB, WALL_RGB, Canvas  # noqa: E402
 from .selection import check_frames  # noqa: E402
 from .state import Tag  # noqa: E402
 
-WALL_RGB = (153, 153, 153)  # matplotlib "0.6"
-BODY_RGB = (214, 39, 40)  # matplotlib "tab:red"
 CMAP = "viridis"
 SURFACE_COLOR = (
     "magenta"  # the free-surface line (2D); not in viridis, not the bodies' red
@@ -131,27 +130,6 @@ class RunView:
             if len(v):
                 top = max(top, float(np.nanpercentile(v, 99)))
         return top if top > 0 else 1.0
-
-
-class Canvas:
-    """What every painter's figure ``fig`` (at ``dpi``) gives: the image of
-    the last drawn frame, a PNG of it, and closing."""
-
-    fig: plt.Figure
-    dpi: int
-
-    def rgb(self) -> np.ndarray:
-        """(H, W, 3) uint8 image of the last drawn frame."""
-        return np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
-
-    def save(self, path) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self.fig.savefig(path, dpi=self.dpi)
-        return path
-
-    def close(self) -> None:
-        plt.close(self.fig)
 
 
 class Painter(Canvas):

@@ -29,7 +29,7 @@ from mpl_toolkits.mplot3d import proj3d  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
 from . import surface  # noqa: E402
-from .render import BODY_RGB, Canvas  # noqa: E402
+from .canvas import BODY_RGB, Canvas  # noqa: E402
 from .state import Tag  # noqa: E402
 
 WATER_RGB = (64, 128, 204)

@@ -72,9 +72,10 @@ def write(path, cfg, frames, bodies=True):
 def test_frame_is_a_pytree_with_dict_round_trip():
     fr = frames(np.random.default_rng(0))
     leaves = jax.tree_util.tree_leaves(fr)
-    assert len(leaves) == 18
+    assert len(leaves) == 20
     assert list(fr.as_dict()) == [
-        "x", "v", "p", "n", "step", "error", "error_step", "body_x", "body_q",
+        "x", "v", "p", "n", "tag", "dropped", "step", "error", "error_step",
+        "body_x", "body_q",
         "body_v", "body_omega", "body_force", "body_torque", "body_held",
         "body_failed_step", "body_peak_uplift", "body_peak_horizontal", "body_load",
     ]  # fmt: skip
