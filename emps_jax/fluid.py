@@ -412,6 +412,11 @@ def _pad3(a):
     return jnp.pad(a, ((0, 0), (0, 3 - a.shape[1])))
 
 
+def outside_domain(x, params: Params):
+    """(N,) bool: the particles at x (N, d) outside the domain box."""
+    return jnp.any((x < params.domain_lo) | (x > params.domain_hi), axis=1)
+
+
 def drop_escaped(pt: Particles, params: Params, dropped):
     """Make the fluid particles outside the domain inactive: tag INACTIVE,
     at rest, P = n = 0, parked at the nearest point of the domain box (so the
@@ -420,7 +425,7 @@ def drop_escaped(pt: Particles, params: Params, dropped):
     dropped and ``detect_errors`` stops the run with the escape message.
     Bodies, walls and dummies are never dropped. Returns (particles, count)."""
     lo, hi = params.domain_lo, params.domain_hi
-    out = (pt.tag == Tag.FLUID) & jnp.any((pt.x < lo) | (pt.x > hi), axis=1)
+    out = (pt.tag == Tag.FLUID) & outside_domain(pt.x, params)
     count = dropped + jnp.sum(out, dtype=jnp.int32)
     out = out & (count <= params.max_dropped)
     gone = out[:, None]
@@ -443,8 +448,7 @@ def detect_errors(pt: Particles, params: Params):
         & jnp.all(jnp.isfinite(pt.v))
         & jnp.all(jnp.isfinite(pt.p))
     )
-    lo, hi = params.domain_lo, params.domain_hi
-    outside = jnp.any(active[:, None] & ((pt.x < lo) | (pt.x > hi)))
+    outside = jnp.any(active & outside_domain(pt.x, params))
     speed2 = jnp.max(jnp.where(active, jnp.sum(pt.v * pt.v, axis=1), 0.0))
     flags = (
         jnp.where(finite, 0, int(Error.NAN))
