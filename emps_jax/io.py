@@ -127,6 +127,11 @@ class Frame:
             )
         return cls(**{k: d[k] for k in names})
 
+    def x_of(self, *tags) -> Any:
+        """The positions of this frame's particles whose tag (in this frame:
+        a dropped particle is inactive) is one of ``tags``, (M, d) m."""
+        return self.x[np.isin(self.tag, tags)]
+
     def as_dict(self) -> dict:
         """{field name: array}, the fields in order."""
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}

@@ -63,8 +63,6 @@ class RunView:
             self.name, self.tank = self.path.stem, None
         self.has_bodies = bool(self.run.bodies)
         self.vert = self.dim - 1
-        self.fluid = self.tag == Tag.FLUID
-        self.body = self.tag == Tag.RIGID
         solid = (self.tag == Tag.WALL) | (self.tag == Tag.DUMMY)
         x0 = (
             self.run.frame(0).x
@@ -87,16 +85,15 @@ class RunView:
         """Frame k: fluid (M, 2) plotted positions, their colour values, the
         fluid positions (M, d) for the surface, the bodies' (B, 2) positions."""
         fr = self.run.frame(k)
-        x = fr.x
         fluid = fr.tag == Tag.FLUID  # not the particles dropped by frame k
-        xf = x[fluid]
+        xf = fr.x[fluid]
         if color == "pressure":
             val = fr.p[fluid]
         else:
             val = np.linalg.norm(fr.v[fluid], axis=-1)
         ok = np.isfinite(xf).all(axis=1)
         out = {"t": float(self.t[k]), "fluid_x": xf[ok], "value": np.asarray(val)[ok]}
-        xb = x[self.body]
+        xb = fr.x_of(Tag.RIGID)
         if self.dim == 3:  # nearest (smallest y) drawn last, on top
             order = np.argsort(-out["fluid_x"][:, 1])
             out["fluid_x"], out["value"] = out["fluid_x"][order], out["value"][order]
@@ -113,9 +110,7 @@ class RunView:
         if len(self.walls):
             lo, hi = self.walls.min(0), self.walls.max(0)
         for k in frames:
-            fr = self.run.frame(k)
-            moving = (fr.tag == Tag.FLUID) | (fr.tag == Tag.RIGID)
-            p = self._project(fr.x[moving])
+            p = self._project(self.run.frame(k).x_of(Tag.FLUID, Tag.RIGID))
             p = p[np.isfinite(p).all(axis=1)]
             if len(p):
                 lo, hi = np.minimum(lo, p.min(0)), np.maximum(hi, p.max(0))

@@ -108,7 +108,8 @@ class SurfacePainter(Canvas):
         fr = self.view.run.frame(k)
         l0 = self.view.l0
         parts = [self._solids]
-        fluid = fr.x[(fr.tag == Tag.FLUID) & np.isfinite(fr.x).all(axis=1)]
+        fluid = fr.x_of(Tag.FLUID)
+        fluid = fluid[np.isfinite(fluid).all(axis=1)]
         if len(fluid):
             s = surface.reconstruct(
                 fluid,
@@ -118,7 +119,7 @@ class SurfacePainter(Canvas):
                 walls=self.view.tank_walls,
             )
             parts.append(_triangles(s, WATER_RGB, WATER_ALPHA))
-        body = fr.x[fr.tag == Tag.RIGID]
+        body = fr.x_of(Tag.RIGID)
         if len(body):
             s = surface.reconstruct(body, l0, spacing=SPACING)
             parts.append(_triangles(s, BODY_RGB))
@@ -149,8 +150,7 @@ def extent_3d(view, frames) -> tuple[np.ndarray, np.ndarray]:
     of ``frames``, padded by 1.5 l0."""
     pts = [view.solid_x] if len(view.solid_x) else []
     for k in frames:
-        fr = view.run.frame(k)
-        moving = fr.x[(fr.tag == Tag.FLUID) | (fr.tag == Tag.RIGID)]
+        moving = view.run.frame(k).x_of(Tag.FLUID, Tag.RIGID)
         pts.append(moving[np.isfinite(moving).all(axis=1)])
     allx = np.concatenate(pts) if pts else np.zeros((1, 3))
     pad = 1.5 * view.l0

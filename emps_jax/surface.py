@@ -455,10 +455,8 @@ def run_surfaces(
         frames = check_frames(frames, run.n_frames, run_path)
         l0, dim = run.l0, run.dim
         fluid = run.tag == Tag.FLUID
-        xs = {}
-        for k in frames:  # each frame's fluid: not the particles dropped by then
-            fr = run.frame(k)
-            xs[k] = fr.x[fr.tag == Tag.FLUID]
+        # each frame's fluid: not the particles dropped by then
+        xs = {k: run.frame(k).x_of(Tag.FLUID) for k in frames}
         tank = Walls.from_run(run) if walls else None
         times = {k: float(run.times[k]) for k in frames}
     out_dir = Path(out_dir) if out_dir is not None else run_path.parent / "surfaces"

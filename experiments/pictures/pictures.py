@@ -32,6 +32,7 @@ import numpy as np
 from PIL import Image
 
 from emps_jax import cli, io, render, surface
+from emps_jax.state import Tag
 
 HERE = Path(__file__).parent
 RESULTS = HERE / "results"
@@ -76,7 +77,7 @@ def picture(run_path: Path, times, name: str, color: str, width_px: int = 760) -
         for k in frames:
             painter.draw(k)
             panels.append(painter.rgb())
-            x = run.frame(k).x[view.fluid]
+            x = run.frame(k).x_of(Tag.FLUID)
             target = len(x) * view.l0**2
             drawn = surface.reconstruct(x, view.l0, walls=view.tank_walls).measure()
             free = surface.reconstruct(x, view.l0).measure()
