@@ -159,6 +159,7 @@ def pad_state(state: State, n_fluid: int, x_pad: np.ndarray) -> State:
         p=insert(pt.p, 0.0),
         n=insert(pt.n, 0.0),
         tag=insert(pt.tag, int(Tag.INACTIVE)),
+        diffused=None if pt.diffused is None else insert(pt.diffused, 0.0),
     )
     return state.replace(particles=particles)
 

@@ -198,10 +198,13 @@ def make_params(cfg: Config, sp: scene.SceneParticles, tm: Timing, bodies, beari
     )
 
 
-def initial_state(sp: scene.SceneParticles, com, held, load, dtype) -> State:
+def initial_state(
+    sp: scene.SceneParticles, com, held, load, dtype, carried: bool = False
+) -> State:
     """Particles of ``sp`` at rest (n = p = 0 until the first list), bodies
     at rest at ``com`` (B, 3), bearings ``held`` (B,) with the load filter
-    starting from ``load`` (B, 3) N."""
+    starting from ``load`` (B, 3) N; ``carried``: the stabilised scheme's
+    ``Particles.diffused``, zeros (None otherwise)."""
     f64 = _float64()
     n = sp.x.shape[0]
     return State(
@@ -211,6 +214,7 @@ def initial_state(sp: scene.SceneParticles, com, held, load, dtype) -> State:
             p=jnp.zeros(n, dtype),
             n=jnp.zeros(n, dtype),
             tag=jnp.asarray(sp.tag, jnp.int8),
+            diffused=jnp.zeros(n, dtype) if carried else None,
         ),
         step=jnp.zeros((), jnp.int32),
         error=jnp.zeros((), jnp.int32),
@@ -276,7 +280,9 @@ def build(cfg: Config, dt: float | None = None) -> Assembly:
         builder=builder_for(nu.neighbour_builder, len(sp.tag)),
     )
     params = make_params(cfg, sp, tm, body_prm, bearing_prm)
-    state = initial_state(sp, com, held, dead_load, jnp.dtype(nu.dtype))
+    state = initial_state(
+        sp, com, held, dead_load, jnp.dtype(nu.dtype), static.continuity
+    )
     return Assembly(static, params, state, neighbours, sp, tm)
 
 
@@ -285,6 +291,8 @@ def replace_dtype(params: Params, state: State, dtype) -> tuple[Params, State]:
     ``dtype`` (bodies and bearings keep theirs)."""
     pt = state.particles
     pt = pt.replace(**{k: getattr(pt, k).astype(dtype) for k in ("x", "v", "p", "n")})
+    if pt.diffused is not None:
+        pt = pt.replace(diffused=pt.diffused.astype(dtype))
     fluid_leaves = {
         f.name: jax.tree.map(lambda a: a.astype(dtype), getattr(params, f.name))
         for f in dataclasses.fields(Params)

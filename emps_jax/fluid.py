@@ -77,43 +77,58 @@ def make_step(
             neighbours, x_star, nbr, update_list, rebuilt, detach_list
         )
         if static.continuity:  # stabilised: n carried, with diffusion
-            n, p, shift = carried_density(static, params, pt, x_star, v_star, nbr.idx)
+            n, p = carried_density(static, params, x_star, nbr.idx, pt)
+            sums = stabilised_sums(static, params, x_star, n, p, nbr.idx, pt.tag)
+            grad_p = sums["grad_p"]
         else:
             n, p = density_and_pressure(static, params, x_star, nbr.idx, pt.tag)
+            grad_p = pressure_gradient(static, params, x_star, p, nbr.idx, pt.tag)
         # 4. pressure gradient (2) and correction, then shifting (stabilised)
-        x_new, v_new = correct(static, params, x_star, v_star, n, p, nbr.idx, pt.tag)
+        x_new, v_new = correct(static, params, x_star, v_star, n, grad_p, pt.tag)
         if static.shifting:
-            x_new = shifted(static, params, x_new, v_new, shift, pt.tag)
+            x_new = shifted(static, params, x_new, v_new, sums["shift"], pt.tag)
         # 5. rigid bodies: loads (13)(14), bearings (16), motion (11)(12)(15)
         bodies, held, force, torque, x_new, v_new = move_bodies(
             static, params, state, x_new, v_new
         )
-        if static.continuity:  # what the correction's displacement does to n
-            n = displaced_density(static, params, x_star, x_new, n, nbr.idx, pt.tag)
         surface = surface_pressure_force(static, x_star, p, nbr.idx, pt.tag)
         new = pt.replace(x=x_new, v=v_new, p=p, n=n)
-        dropped = state.dropped
-        if static.drop_escaped:  # spray that left the domain leaves the run
-            new, dropped = drop_escaped(new, params, dropped)
-        error = detect_errors(new, params)
-        if not update_list:
-            error = error | stale_list(neighbours, new, nbr)
-        first = (state.error_step < 0) & (error != 0)
+        if static.continuity:
+            new = new.replace(diffused=pt.diffused + sums["diffused"])
+        checked = _checked(static, params, state, new, update_list, neighbours, nbr)
         return state.replace(
-            particles=new,
+            **checked,
             step=state.step + 1,
-            error=state.error | error,
-            error_step=jnp.where(first, state.step + 1, state.error_step),
             rebuilds=state.rebuilds + rebuilt,
             bodies=bodies,
             force=force,
             torque=torque,
             bearings=held,
             pressure_force=surface.astype(state.pressure_force.dtype),
-            dropped=dropped,
         ), nbr
 
     return step
+
+
+def _checked(
+    static, params, state: State, new: Particles, update_list, neighbours, nbr
+):
+    """The end of a step: escaped spray dropped (``numerics.on_escape``),
+    the error flags raised and the first step that raised one; returns the
+    State fields particles, dropped, error and error_step."""
+    dropped = state.dropped
+    if static.drop_escaped:  # spray that left the domain leaves the run
+        new, dropped = drop_escaped(new, params, dropped)
+    error = detect_errors(new, params)
+    if not update_list:
+        error = error | stale_list(neighbours, new, nbr)
+    first = (state.error_step < 0) & (error != 0)
+    return {
+        "particles": new,
+        "dropped": dropped,
+        "error": state.error | error,
+        "error_step": jnp.where(first, state.step + 1, state.error_step),
+    }
 
 
 def _refreshed(neighbours: Neighbours, x, nbr, update_list: bool, rebuilt, detach):
@@ -183,32 +198,58 @@ def density_and_pressure(static: Static, params: Params, x, idx, tag):
     return n, p
 
 
-def carried_density(static: Static, params: Params, pt: Particles, x_star, v_star, idx):
-    """Step 3 of the stabilised scheme, one pass at r*: the fluid's number
-    density carried from n^k by the time derivative of (9) over the
-    predictor's move (``kernels.density_rate_term``), plus the density diffusion
-    D = delta h c <lap (n - n_hydrostatic)> between fluid particles
-    (Fourtakas et al. 2019's form, with h = r_e/2 and the Laplacian (3)),
-    and the pressure (8) of it. Walls and bodies keep (9) at r* (carrying
-    theirs let the wall pressure drift). A fluid particle whose n is still
-    0 (the first step of a run) starts from (9) at r*, at least n0.
+def carried_density(static: Static, params: Params, x_star, idx, pt: Particles):
+    """Step 3 of the stabilised scheme at r*: the fluid's number density
+    carried by the continuity counterpart of (9) with a density diffusion,
+    and the pressure (8) of it; the paper's density pass, nothing added.
 
-    Returns (n*, P*, shift): (N,), (N,) and the shifting direction, (N, d)
-    (the concentration gradient of the Wendland kernel over the support
-    r_e of (9), 0 at the free surface: div r below ``params.surface``), or
-    None when shifting is off."""
-    rows, n_all, dim = _rows(static, x_star.shape[0])[1], x_star.shape[0], static.dim
-    n0 = params.ref_density.n0
+    The continuity equation of (9), dn_i/dt = sum w'(r) e_ij . (u_j - u_i),
+    is the time derivative of (9)'s sum, so what it carries is n9 (9) at r*
+    plus what the diffusion has added since the start: n = n9 + C, where
+    ``pt.diffused`` is C (``stabilised_sums`` adds to it in every step).
+    Integrating it so, rather than step by step with the rate, makes it
+    exact in time and costs no pass of its own: the rate form needed a
+    second pass over each step's correction move (1.53x the paper step,
+    2D 90 k float32, timed in turns).
+
+    Walls and bodies keep (9) (carrying theirs let the wall pressure
+    drift). The carried n is not clamped at n0: a clamp ratchets it up,
+    every expansion below n0 forgotten and every compression kept (Lobovsky
+    sensor 1 at H/l0 = 40 read +3.1 rho g H too high). Returns (n*, P*),
+    each (N,)."""
+    n9, _ = density_and_pressure(static, params, x_star, idx, pt.tag)
     fluid = pt.tag == Tag.FLUID
+    n = jnp.where(fluid, n9 + pt.diffused, n9)
+    n0 = params.ref_density.n0
+    return n, pressure(n, n0, params.rho0, params.c, has_pressure(pt.tag))
+
+
+def stabilised_sums(static: Static, params: Params, x_star, n, p, idx, tag) -> dict:
+    """Step 4 of the stabilised scheme, one pass over the moving rows at r*:
+
+    * "grad_p": <grad P> of (2), (N, d) Pa/m, each neighbour's P formed
+      from its n by (8), so that one gather of n serves this and the
+      diffusion (with a gather of P and one of n the pass cost 1.30x the
+      paper step, 2D 90 k float32, timed in turns);
+    * "diffused": the number density that the density diffusion
+      D = delta h c <lap (n - n_hydrostatic)> between fluid particles adds
+      in this step, dt D, (N,) (Fourtakas et al. 2019's form, h = r_e/2,
+      the Laplacian (3)); 0 with the diffusion off;
+    * "shift": the shifting direction, (N, d): the concentration gradient
+      of the Wendland kernel over the support r_e of (9), 0 at the free
+      surface (div r below ``params.surface``, ``surface_treated``); None
+      with the shifting off."""
+    n_all, dim = x_star.shape[0], static.dim
+    rows = _rows(static, n_all)[0]
+    n0, rho0, c = params.ref_density.n0, params.rho0, params.c
     # n_j - n_i of a hydrostatic field, per unit (g . (x_j - x_i)): n0 / c^2
-    hydro = n0 / (params.c * params.c)
+    hydro = n0 / (c * c)
+    own_fluid = (tag[:rows] == Tag.FLUID)[:, None]
 
     def terms(pairs, own, nb):
+        p_j = pressure(nb["n"], n0, rho0, c, has_pressure(pairs.tag_j))
         out = {
-            "n9": kernels.density_term(pairs, static.re_density),
-            "rate": kernels.density_rate_term(
-                pairs, kernels.difference(nb["v"], own["v"]), static.re_density
-            ),
+            "grad_p": kernels.gradient_term(pairs, own["p"] + p_j, static.re_gradient)
         }
         if static.diffusion:
             dn = (
@@ -216,8 +257,9 @@ def carried_density(static: Static, params: Params, pt: Particles, x_star, v_sta
                 - own["n"]
                 - hydro * kernels.dot(tuple(params.gravity), pairs.dx)
             )
+            both = own_fluid & (pairs.tag_j == Tag.FLUID)
             out["diff"] = kernels.density_diffusion_term(
-                pairs, dn, own["fluid"] & nb["fluid"], static.re_laplacian
+                pairs, dn, both, static.re_laplacian
             )
         if static.shifting:
             out["grad_c"] = kernels.concentration_gradient_term(
@@ -228,33 +270,32 @@ def carried_density(static: Static, params: Params, pt: Particles, x_star, v_sta
             )
         return out
 
-    zeros = jnp.zeros(rows, x_star.dtype)
-    init = {"n9": zeros, "rate": zeros}
+    vector, zeros = jnp.zeros((rows, dim), x_star.dtype), jnp.zeros(rows, x_star.dtype)
+    init = {"grad_p": vector}
     if static.diffusion:
         init["diff"] = zeros
     if static.shifting:
-        init |= {"grad_c": jnp.zeros((rows, dim), x_star.dtype), "div_r": zeros}
-    fields = {"v": v_star, "n": pt.n, "fluid": fluid}
-    sums = kernels.field_sum(terms, x_star, fields, pt.tag, idx, rows, init, static.l0)
+        init |= {"grad_c": vector, "div_r": zeros}
+    fields = {"n": n, "p": p}
+    sums = kernels.field_sum(terms, x_star, fields, tag, idx, rows, init, static.l0)
     sums = {k: _pad_rows(a, n_all) for k, a in sums.items()}
-    change = sums["rate"]
+    fluid = tag == Tag.FLUID
+    out = {
+        "grad_p": kernels.gradient_scale(dim, params.ref_gradient) * sums["grad_p"],
+        "diffused": jnp.zeros_like(n),
+        "shift": None,
+    }
     if static.diffusion:
         h = 0.5 * static.re_density
         lap = kernels.laplacian_scale(dim, params.ref_laplacian) * sums["diff"]
-        change = change + params.diffusion * h * params.c * lap
-    carried = jnp.where(pt.n > 0, pt.n + params.dt * change, sums["n9"])
-    # fluid carries n; walls and bodies take (9) as in the paper: a carried n
-    # remembers the fluid's arrival on a dry wall (+0.3 n0 at Lobovsky's
-    # corner, p* 7 where the experiment reads 1)
-    n = jnp.where(fluid, carried, jnp.where(has_pressure(pt.tag), sums["n9"], 0.0))
-    p = pressure(n, n0, params.rho0, params.c, has_pressure(pt.tag))
-    shift = None
+        step = params.dt * params.diffusion * h * c * lap
+        out["diffused"] = jnp.where(fluid, step, 0.0)
     if static.shifting:
         grad_c = static.l0**dim * sums["grad_c"]
         full = kernels.position_divergence_reference(dim, static.l0, static.re_density)
         div_r = dim * sums["div_r"] / full
-        shift = surface_treated(grad_c, div_r, fluid, params.surface, dim)
-    return n, p, shift
+        out["shift"] = surface_treated(grad_c, div_r, fluid, params.surface, dim)
+    return out
 
 
 def surface_treated(grad_c, div_r, fluid, surface, dim: int):
@@ -282,36 +323,19 @@ def shifted(static: Static, params: Params, x_new, v_new, grad_c, tag):
     return x_new + jnp.where((tag == Tag.FLUID)[:, None], move, 0.0)
 
 
-def displaced_density(static: Static, params: Params, x_star, x_new, n, idx, tag):
-    """The change of the fluid's carried n that the moves after r* make (the
-    correction, the shifting, the bodies' placement (15)), to first order
-    (``kernels.density_rate_term`` with displacements), one pass on the
-    list of r*. Returns n^{k+1}, (N,).
-
-    The carried n is not clamped at n0: a clamp (tried first) ratchets it
-    up, every expansion below n0 being forgotten and every compression kept
-    (Lobovsky sensor 1 at H/l0 = 40 read +3.1 rho g H too high)."""
-    rows = _rows(static, x_star.shape[0])[1]
-    move = x_new - x_star
-
-    def terms(pairs, own, nb):
-        du = kernels.difference(nb, own)
-        return kernels.density_rate_term(pairs, du, static.re_density)
-
-    init = jnp.zeros(rows, x_star.dtype)
-    change = kernels.field_sum(terms, x_star, move, tag, idx, rows, init, static.l0)
-    return n + jnp.where(tag == Tag.FLUID, _pad_rows(change, x_star.shape[0]), 0.0)
-
-
-def correct(static: Static, params: Params, x_star, v_star, n, p, idx, tag):
-    """Step 4: u^{k+1} = u* - dt/rho <grad P> (2), r^{k+1} = r* + dt du;
-    body particles take the push with their body's density. Returns
-    (r^{k+1}, u^{k+1}), (N, d)."""
+def pressure_gradient(static: Static, params: Params, x_star, p, idx, tag):
+    """<grad P> of (2) over the moving rows at r*, (N, d) Pa/m (0 past them)."""
     rows = _rows(static, x_star.shape[0])[0]
     grad_p = kernels.pressure_gradient(
         x_star, idx, tag, p, static.re_gradient, params.ref_gradient, static.l0, rows
     )
-    grad_p = _pad_rows(grad_p, x_star.shape[0])
+    return _pad_rows(grad_p, x_star.shape[0])
+
+
+def correct(static: Static, params: Params, x_star, v_star, n, grad_p, tag):
+    """Step 4: u^{k+1} = u* - dt/rho <grad P> (2), r^{k+1} = r* + dt du;
+    body particles take the push with their body's density. grad_p: (N, d)
+    Pa/m. Returns (r^{k+1}, u^{k+1}), (N, d)."""
     dtype = x_star.dtype
     if static.local_density:
         rho = density(n, params.ref_density.n0, params.rho0)
@@ -387,6 +411,14 @@ def with_pressure(static: Static, params: Params, pt: Particles, nbr) -> Particl
     n of (9), from which the stabilised scheme carries the fluid's."""
     n, p = density_and_pressure(static, params, pt.x, nbr.idx, pt.tag)
     return pt.replace(n=n, p=p)
+
+
+def with_diffused(static: Static, params: Params, pt: Particles, nbr) -> Particles:
+    """Particles whose stabilised ``diffused`` part is recovered from n, as
+    n - (9) at their positions, for the fluid (after a restart: frames keep
+    n, not its parts)."""
+    n9, _ = density_and_pressure(static, params, pt.x, nbr.idx, pt.tag)
+    return pt.replace(diffused=jnp.where(pt.tag == Tag.FLUID, pt.n - n9, 0.0))
 
 
 def _pad_rows(a, n: int):

@@ -269,15 +269,6 @@ def is_listed(pairs: Pairs) -> Array:
     return pairs.valid & (pairs.tag_j != Tag.INACTIVE)
 
 
-def density_rate_term(pairs: Pairs, du: Vector, re: float) -> Array:
-    """w'(r) (x_j - x_i).(u_j - u_i) / r over every neighbour but padding:
-    summed, dn_i/dt, the time derivative of (9)'s n_i = sum w(r_ij) for
-    particles moving at u (or, with displacements for u, the change of n_i
-    they make to first order). du: u_j - u_i, a ``Vector``."""
-    rate = weight_slope(pairs.r, re) * dot(pairs.dx, du) / pairs.r
-    return jnp.where(is_listed(pairs), rate, 0.0)
-
-
 def density_diffusion_term(pairs: Pairs, dn: Array, fluid_pair: Array, re: float):
     """(n_j - n_i) w(r) over fluid-fluid pairs, dn: n_j - n_i with its
     hydrostatic part already removed (Fourtakas et al. 2019), shaped like

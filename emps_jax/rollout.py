@@ -324,6 +324,7 @@ class Simulation:
     extra_capacity: int = 0
     reallocations: int = 0
     settled: bool = False
+    restored: bool = False  # from a frame, its diffused n not yet recovered
 
     @classmethod
     def from_config(cls, cfg: Config, dt: float | None = None) -> Simulation:
@@ -415,6 +416,7 @@ class Simulation:
         )
         self.nbr = None
         self.settled = True
+        self.restored = True
 
     @functools.cached_property
     def probes(self) -> ProbeSet:
@@ -472,14 +474,22 @@ class Simulation:
             self.nbr = self.allocate(self.state, self.extra_capacity)
         if int(self.state.step) == 0 and self.cfg.time.settle > 0 and not self.settled:
             self.settle()
+        pt = self.state.particles
         if int(self.state.step) == 0:
             # jitted: run op by op, its hundred small programs compiled for 3 s
             with_pressure = jax.jit(fluid.with_pressure, static_argnums=0)
-            pt = with_pressure(self.static, self.params, self.state.particles, self.nbr)
+            pt = with_pressure(self.static, self.params, pt, self.nbr)
             self.state = self.state.replace(particles=pt)
             if on_frames is not None:
                 first = jax.device_get(frame_of(self.state))
                 on_frames(jax.tree.map(lambda a: np.asarray(a)[None], first))
+        elif pt.diffused is not None and self.restored:
+            # frames keep n, not its diffused part: n - (9) at the frame's
+            # positions (the restart's n* moved by one predictor step)
+            recover = jax.jit(fluid.with_diffused, static_argnums=0)
+            pt = recover(self.static, self.params, pt, self.nbr)
+            self.state = self.state.replace(particles=pt)
+        self.restored = False
         bar = None
         if progress:
             from tqdm import tqdm

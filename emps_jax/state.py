@@ -47,6 +47,10 @@ class Particles:
     p: (N,) pressure, Pa (eq. 8).  n: (N,) number density (eq. 9, unitless).
     tag: (N,) int8 ``Tag`` (state, not a constant: a particle may leave the
     run as INACTIVE).
+    diffused: (N,) the number density that the stabilised scheme's
+    density diffusion has added to each fluid particle since the start, its
+    n being (9) + diffused (``fluid.carried_density``); None in the paper
+    scheme.
     """
 
     x: Array
@@ -54,6 +58,7 @@ class Particles:
     p: Array
     n: Array
     tag: Array
+    diffused: Array | None = None
 
     def replace(self, **changes) -> Particles:
         return dataclasses.replace(self, **changes)

@@ -1,8 +1,9 @@
 """The stabilised scheme's terms (``numerics.scheme = "stabilised"``) and the
 surface-integrated pressure force, each against an exact value: shifting
 leaves a uniform lattice in place and parts a close pair, the density
-diffusion vanishes on a hydrostatic field and conserves mass, the carried
-density moves as (9) does, and a flat face in a uniform pressure carries
+diffusion vanishes on a hydrostatic field and conserves mass, without its
+remedies the scheme is the paper's to round-off, its one-gather gradient
+is (2), and a flat face in a uniform pressure carries
 P l0^(d-1) per face particle."""
 
 import dataclasses
@@ -13,7 +14,8 @@ import numpy as np
 import pytest
 from _lattice import brute_idx, lattice
 
-from emps_jax import build, config, fluid, kernels
+from emps_jax import build, config, fluid
+from emps_jax.rollout import Simulation
 from emps_jax.state import Particles, Tag
 
 L0 = 0.01
@@ -68,7 +70,7 @@ def test_shifting_leaves_a_uniform_lattice_in_place():
     v = np.tile([0.7, -0.3], (len(x), 1))
     pt = particles(x, v)
     idx = brute_idx(x, st.cutoff)
-    _, _, grad_c = fluid.carried_density(st, prm, pt, pt.x, pt.v, idx)
+    grad_c = sums(st, prm, pt, idx)["shift"]
     moved = fluid.shifted(st, prm, pt.x, pt.v, grad_c, pt.tag)
     inside = edge_distance(x, size) >= 2  # full support: r_e = 2.1 l0
     assert inside.sum() > 50
@@ -86,9 +88,7 @@ def test_shifting_parts_a_close_pair():
     b = int(np.argmin(np.sum((x - [7 * L0, 6 * L0]) ** 2, axis=1)))
     x[a, 0] += 0.3 * L0  # a crowds b
     pt = particles(x, np.tile([1.0, 0.0], (len(x), 1)))
-    _, _, grad_c = fluid.carried_density(
-        st, prm, pt, pt.x, pt.v, brute_idx(x, st.cutoff)
-    )
+    grad_c = sums(st, prm, pt, brute_idx(x, st.cutoff))["shift"]
     moved = np.asarray(fluid.shifted(st, prm, pt.x, pt.v, grad_c, pt.tag))
     assert moved[b, 0] - moved[a, 0] > x[b, 0] - x[a, 0]
     assert moved[a, 0] < x[a, 0] and moved[b, 0] > x[b, 0]
@@ -100,12 +100,16 @@ def hydrostatic_density(x, prm, height):
     return n0 * (1.0 + g * (height - x[:, -1]) / c**2)
 
 
-def carried(st, prm, pt, idx, delta):
-    """n* of the stabilised pass with diffusion coefficient delta."""
-    n, _, _ = fluid.carried_density(
-        st, prm.replace(diffusion=jnp.asarray(delta)), pt, pt.x, pt.v, idx
-    )
-    return np.asarray(n)
+def sums(st, prm, pt, idx):
+    """``fluid.stabilised_sums`` of particles pt (their n and its P)."""
+    n0 = prm.ref_density.n0
+    p = fluid.pressure(pt.n, n0, prm.rho0, prm.c, fluid.has_pressure(pt.tag))
+    return fluid.stabilised_sums(st, prm, pt.x, pt.n, p, idx, pt.tag)
+
+
+def diffused(st, prm, pt, idx):
+    """dt D, the number density the diffusion adds in one step, (N,)."""
+    return np.asarray(sums(st, prm, pt, idx)["diffused"])
 
 
 def test_density_diffusion_vanishes_on_a_hydrostatic_field():
@@ -113,9 +117,9 @@ def test_density_diffusion_vanishes_on_a_hydrostatic_field():
     x = lattice(2, 16, L0)
     pt = particles(x, n=hydrostatic_density(x, prm, 16 * L0))
     idx = brute_idx(x, st.cutoff)
-    with_d, without = carried(st, prm, pt, idx, 0.1), carried(st, prm, pt, idx, 0.0)
     # exact pair by pair, the free surface and the lattice's sides included
-    np.testing.assert_allclose(with_d, without, rtol=1e-14, atol=0)
+    n0 = float(prm.ref_density.n0)
+    assert np.abs(diffused(st, prm, pt, idx)).max() < 1e-14 * n0
 
 
 def test_density_diffusion_conserves_mass_and_smooths():
@@ -126,40 +130,84 @@ def test_density_diffusion_conserves_mass_and_smooths():
     n = n0 * (1.0 + 1e-3 * rng.standard_normal(len(x)))
     pt = particles(x, n=n)
     idx = brute_idx(x, st.cutoff)
-    change = carried(st, prm, pt, idx, 0.1) - carried(st, prm, pt, idx, 0.0)
+    change = diffused(st, prm, pt, idx)
     assert np.abs(change).max() > 1e-6 * n0  # it acts
     assert abs(change.sum()) < 1e-12 * np.abs(change).sum()  # and moves n only
     # it damps the noise: the diffused field is closer to its mean
     assert np.std(n + change) < np.std(n)
 
 
-def test_the_carried_density_moves_as_9_does():
-    """The rate term is d/dt of (9)'s sum over a perturbed lattice with
-    random velocities (the derivative of n(x + t u) at t = 0, by jax.jvp)."""
-    st, prm = assembly(shifting=False, diffusion=False)
-    rng = np.random.default_rng(0)
+def test_the_stabilised_pass_gives_the_papers_pressure_gradient():
+    """Its <grad P> (2), each neighbour's P formed from its n, is the
+    paper's pass over gathered P (a perturbed lattice, walls below)."""
+    st, prm = assembly(shifting=True, diffusion=True)
+    rng = np.random.default_rng(1)
     x = lattice(2, 12, L0) + 0.1 * L0 * rng.standard_normal((144, 2))
-    u = rng.standard_normal((144, 2))
-    idx = brute_idx(x, st.cutoff + 0.5 * L0)
-    tag = jnp.full(144, Tag.FLUID, jnp.int8)
+    tag = np.where(x[:, 1] < 2 * L0, Tag.WALL, Tag.FLUID).astype(np.int8)
+    n0 = float(prm.ref_density.n0)
+    n = n0 * (1.0 + 2e-3 * rng.standard_normal(144))
+    pt = particles(x, n=n, tag=jnp.asarray(tag))
+    idx = brute_idx(x, st.cutoff)
+    p = fluid.pressure(pt.n, n0, prm.rho0, prm.c, fluid.has_pressure(pt.tag))
+    assert np.count_nonzero(np.asarray(p)) > 40  # compressed and not
+    expected = fluid.pressure_gradient(st, prm, pt.x, p, idx, pt.tag)
+    got = sums(st, prm, pt, idx)["grad_p"]
+    scale = float(jnp.abs(expected).max())
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-13 * scale)
 
-    def n9(y):
-        return kernels.number_density(y, idx, tag, st.re_density, L0)
 
-    _, expected = jax.jvp(n9, (jnp.asarray(x),), (jnp.asarray(u),))
-    rate = kernels.field_sum(
-        lambda pr, ui, uj: kernels.density_rate_term(
-            pr, kernels.difference(uj, ui), st.re_density
-        ),
-        jnp.asarray(x),
-        jnp.asarray(u),
-        tag,
-        idx,
-        144,
-        jnp.zeros(144),
-        L0,
-    )
-    np.testing.assert_allclose(np.asarray(rate), np.asarray(expected), rtol=1e-12)
+def test_without_its_remedies_the_stabilised_step_is_the_papers():
+    """n = (9) + diffused, diffused = 0 without diffusion: with both remedies
+    off the stabilised scheme takes the paper's steps to round-off (a dam
+    break with a floating box, 30 steps, float64; its own gradient pass
+    forms each P_j from n_j, so not bit for bit)."""
+    sets = [
+        "numerics.l0=0.02",
+        "numerics.density_diffusion=0",
+        "numerics.shifting=0",
+        "time.settle=0",
+    ]
+    runs = {}
+    for scheme in ("paper", "stabilised"):
+        cfg = config.load("dam_break_body_2d", [*sets, f"numerics.scheme='{scheme}'"])
+        sim = Simulation.from_config(cfg)
+        nbr = sim.neighbours.allocate(sim.state.particles.x)
+        pt = fluid.with_pressure(sim.static, sim.params, sim.state.particles, nbr)
+        step = jax.jit(fluid.make_step(sim.static, sim.neighbours))
+        state = sim.state.replace(particles=pt)
+        for _ in range(30):
+            state, nbr = step(sim.params, state, nbr)
+        runs[scheme] = state
+    paper, stabilised = runs["paper"], runs["stabilised"]
+    assert np.abs(np.asarray(paper.particles.v)).max() > 1e-3  # it moved
+    for field in ("x", "v", "p", "n"):
+        a, b = getattr(stabilised.particles, field), getattr(paper.particles, field)
+        scale = float(np.abs(np.asarray(b)).max())
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(stabilised.bodies.x, paper.bodies.x, rtol=1e-13)
+    np.testing.assert_array_equal(stabilised.particles.diffused, 0.0)
+
+
+def test_the_diffused_part_is_recovered_on_restart():
+    """n - (9) at the frame's positions, for the fluid only."""
+    st, prm = assembly(shifting=False, diffusion=True)
+    x = lattice(2, 10, L0)
+    tag = np.full(len(x), Tag.FLUID, np.int8)
+    tag[:10] = Tag.WALL
+    idx = brute_idx(x, st.cutoff)
+    pt = particles(x, tag=jnp.asarray(tag))
+    n9 = np.asarray(fluid.with_pressure(st, prm, pt, Neighbourless(idx)).n)
+    n = n9 + np.linspace(-1e-3, 1e-3, len(x))
+    got = fluid.with_diffused(st, prm, pt.replace(n=jnp.asarray(n)), Neighbourless(idx))
+    expected = np.where(tag == Tag.FLUID, n - n9, 0.0)
+    np.testing.assert_allclose(np.asarray(got.diffused), expected, rtol=0, atol=1e-15)
+
+
+@dataclasses.dataclass
+class Neighbourless:
+    """What ``fluid.with_pressure`` reads of a neighbour list: idx."""
+
+    idx: object
 
 
 @pytest.mark.parametrize("dim", [2, 3])

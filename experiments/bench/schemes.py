@@ -51,7 +51,7 @@ def scan_of(case_name: str, scheme: str):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cases", nargs="+", default=["2d_90k"])
-    ap.add_argument("--rounds", type=int, default=4)
+    ap.add_argument("--rounds", type=int, default=8)
     args = ap.parse_args()
     rows = []
     for case in args.cases:
@@ -68,6 +68,11 @@ def main() -> None:
                     "best_ms": round(min(ms[s]), 2),
                     "median_ms": round(float(np.median(ms[s])), 2),
                     "ratio_best": round(min(ms[s]) / paper, 3),
+                    # the machine's speed jumps between rounds; the ratio
+                    # within a round, where both ran back to back, less so
+                    "ratio_round_median": round(
+                        float(np.median(np.divide(ms[s], ms["paper"]))), 3
+                    ),
                     "M_particle_steps_per_s": round(n / min(ms[s]) / 1e3, 2),
                 }
             )
@@ -77,12 +82,14 @@ def main() -> None:
         f"One step at rest, float32, in turns in one process, {args.rounds} rounds "
         f"(best of 3 each), {jax.devices()[0].platform}, {__import__('os').cpu_count()} cores:",
         "",
-        "| case | scheme | particles | best ms | median ms | x paper (best) | M particle-steps/s |",
-        "|---|---|---|---|---|---|---|",
+        "| case | scheme | particles | best ms | median ms | x paper (best) "
+        "| x paper (median of rounds) | M particle-steps/s |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     lines += [
         f"| {r['case']} | {r['scheme']} | {r['particles']} | {r['best_ms']} | "
-        f"{r['median_ms']} | {r['ratio_best']} | {r['M_particle_steps_per_s']} |"
+        f"{r['median_ms']} | {r['ratio_best']} | {r['ratio_round_median']} | "
+        f"{r['M_particle_steps_per_s']} |"
         for r in rows
     ]
     (HERE / "schemes.md").write_text("\n".join(lines) + "\n")
