@@ -11,6 +11,8 @@ Layout (docs/run-file.md):
                      particle dropped for leaving the domain is ``inactive``)
     frames/dropped   (F,) int, fluid particles dropped so far
                      (files written before these two: particles/tag, 0)
+    frames/diffused  (F, N), the stabilised scheme's diffused part of n
+                     (``state.Particles.diffused``; only in its runs)
     bodies/x         (F, B, 3) m centre of mass      bodies/q (F, B, 4) (w, x, y, z)
     bodies/v, omega  (F, B, 3)       bodies/force, torque (F, B, 3) eqs. (13), (14)
                      (force, torque: averaged over the steps since the previous frame)
@@ -113,11 +115,14 @@ class Frame:
     body_peak_uplift: Any
     body_peak_horizontal: Any
     body_load: Any
+    diffused: Any = None
 
     @classmethod
     def from_dict(cls, d: dict) -> Frame:
-        """A Frame of a dict with exactly the field names as keys."""
+        """A Frame of a dict with exactly the field names as keys (diffused
+        may be left out: None)."""
         names = [f.name for f in dataclasses.fields(cls)]
+        d = {"diffused": None} | d
         missing = [k for k in names if k not in d]
         unknown = [k for k in d if k not in names]
         if missing or unknown:
@@ -258,6 +263,18 @@ class RunWriter:
         for name in TAG_FIELDS if "tag" in g else ():  # not in older files
             g[name].resize(f0 + k, axis=0)
             g[name][f0:] = getattr(frames, name)
+        if frames.diffused is not None:  # a stabilised run
+            diffused = np.asarray(frames.diffused)
+            if "diffused" not in g:  # frames of a file without it: NaN
+                n = diffused.shape[-1]
+                g.create_dataset(
+                    "diffused",
+                    data=np.full((f0, n), np.nan, diffused.dtype),
+                    maxshape=(None, n),
+                    chunks=(1, n),
+                )
+            g["diffused"].resize(f0 + k, axis=0)
+            g["diffused"][f0:] = diffused
         if "bodies" in self.f:
             b = self.f["bodies"]
             for name in (*BODY_FIELDS, *PER_BODY_FIELDS, LOAD_FIELD):
@@ -376,8 +393,9 @@ class Run:
                 f"{self.path} is an incomplete emps-jax run ({e})"
             ) from None
         self.n_frames = len(self.times)
-        for name in TAG_FIELDS if "tag" in f["frames"] else ():
-            self.n_frames = min(self.n_frames, f["frames"][name].shape[0])
+        for name in (*TAG_FIELDS, "diffused"):
+            if name in f["frames"]:  # not in older files, diffused not in all
+                self.n_frames = min(self.n_frames, f["frames"][name].shape[0])
         if self.bodies:  # a run killed between writing frames/* and bodies/*
             self.n_frames = min(self.n_frames, len(self.bodies["x"]))
         self.times = self.times[: self.n_frames]
@@ -416,6 +434,8 @@ class Run:
             out.update(tag=g["tag"][k], dropped=g["dropped"][k])
         else:  # a file written before particles could be dropped
             out.update(tag=self.tag, dropped=np.int64(0))
+        if "diffused" in g and not np.isnan(g["diffused"][k][:1]).any():
+            out["diffused"] = g["diffused"][k]
         b = self.bodies
         if b:
             for name in (*BODY_FIELDS, *PER_BODY_FIELDS, LOAD_FIELD):

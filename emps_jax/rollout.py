@@ -296,6 +296,7 @@ def frame_of(s: State, loads=None) -> io.Frame:
         body_peak_uplift=br.peak_uplift,
         body_peak_horizontal=br.peak_horizontal,
         body_load=br.load,
+        diffused=pt.diffused,
     )
 
 
@@ -324,7 +325,7 @@ class Simulation:
     extra_capacity: int = 0
     reallocations: int = 0
     settled: bool = False
-    restored: bool = False  # from a frame, its diffused n not yet recovered
+    restored: bool = False  # from a frame without the diffused part of n
 
     @classmethod
     def from_config(cls, cfg: Config, dt: float | None = None) -> Simulation:
@@ -390,6 +391,11 @@ class Simulation:
             **{k: jnp.asarray(getattr(frame, k), dtype) for k in ("x", "v", "p", "n")},
             tag=jnp.asarray(frame.tag, jnp.int8),
         )
+        # a stabilised run's diffused part of n: the frame's, or (files
+        # without it) recovered at the next run from n and (9)
+        restored = pt.diffused is not None and frame.diffused is None
+        if pt.diffused is not None and frame.diffused is not None:
+            pt = pt.replace(diffused=jnp.asarray(frame.diffused, dtype))
         f = s.bodies.x.dtype
         bodies = dataclasses.replace(
             s.bodies,
@@ -416,7 +422,7 @@ class Simulation:
         )
         self.nbr = None
         self.settled = True
-        self.restored = True
+        self.restored = restored
 
     @functools.cached_property
     def probes(self) -> ProbeSet:
@@ -484,8 +490,8 @@ class Simulation:
                 first = jax.device_get(frame_of(self.state))
                 on_frames(jax.tree.map(lambda a: np.asarray(a)[None], first))
         elif pt.diffused is not None and self.restored:
-            # frames keep n, not its diffused part: n - (9) at the frame's
-            # positions (the restart's n* moved by one predictor step)
+            # a file without frames/diffused: n - (9) at the frame's
+            # positions (the frame's n* moved by one predictor step)
             recover = jax.jit(fluid.with_diffused, static_argnums=0)
             pt = recover(self.static, self.params, pt, self.nbr)
             self.state = self.state.replace(particles=pt)

@@ -62,7 +62,9 @@ def state_run_file(path, case: str, sets, n_frames: int, edit=None):
     frames = []
     for k in range(n_frames):
         fr = {
-            key: np.array(v) for key, v in rollout.frame_of(sim.state).as_dict().items()
+            key: np.array(v)
+            for key, v in rollout.frame_of(sim.state).as_dict().items()
+            if v is not None
         }
         fr["step"] = np.asarray(k * sim.save_every)
         if edit is not None:

@@ -1,5 +1,6 @@
 """io.Run and io.Frame: a run file written by RunWriter reads back as written."""
 
+import dataclasses
 from types import SimpleNamespace
 
 import h5py
@@ -78,7 +79,9 @@ def test_frame_is_a_pytree_with_dict_round_trip():
         "body_x", "body_q",
         "body_v", "body_omega", "body_force", "body_torque", "body_held",
         "body_failed_step", "body_peak_uplift", "body_peak_horizontal", "body_load",
+        "diffused",
     ]  # fmt: skip
+    assert fr.diffused is None  # a paper-scheme frame: not a leaf
     again = io.Frame.from_dict(fr.as_dict())
     assert all(
         a is b for a, b in zip(leaves, jax.tree_util.tree_leaves(again), strict=True)
@@ -99,7 +102,7 @@ def test_frames_round_trip_through_run_file(tmp_path):
     path = tmp_path / "run.h5"
     tag = write(path, cfg, fr.take(2))  # a Frame of two frames
     w = io.RunWriter.append(path)  # then the third as a dict (a restart)
-    w.write({k: v[2:] for k, v in fr.as_dict().items()})
+    w.write({k: v[2:] for k, v in fr.as_dict().items() if v is not None})
     w.close()
     with io.Run.open(path) as run:
         assert run.config == cfg and isinstance(run.config, config.Config)
@@ -126,6 +129,24 @@ def test_frames_round_trip_through_run_file(tmp_path):
         with pytest.raises(ValueError, match="valid frames are 0 to 2"):
             run.frame(F)
     assert not run.file.id.valid  # closed by the with block
+
+
+def test_a_stabilised_runs_diffused_part_round_trips(tmp_path):
+    cfg = config.load("dam_break_body_2d", ["numerics.l0=0.0057"])
+    rng = np.random.default_rng(4)
+    fr = dataclasses.replace(frames(rng), diffused=rng.normal(size=(F, N)))
+    path = tmp_path / "run.h5"
+    write(path, cfg, fr.take(2))
+    w = io.RunWriter.append(path)
+    w.write({k: v[2:] for k, v in fr.as_dict().items() if v is not None})
+    w.close()
+    with io.Run.open(path) as run:
+        for k in range(F):
+            np.testing.assert_array_equal(run.frame(k).diffused, fr.diffused[k])
+    paper = tmp_path / "paper.h5"
+    write(paper, cfg, frames(rng))
+    with io.Run.open(paper) as run:
+        assert "diffused" not in run.file["frames"] and run.frame(0).diffused is None
 
 
 def test_run_without_bodies(tmp_path):

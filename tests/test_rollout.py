@@ -83,15 +83,19 @@ def test_float32_runs_and_stays_close_to_float64():
     )  # chaotic divergence stays below half a spacing this early
 
 
-def test_restore_continues_exactly():
-    whole = tiny()
+@pytest.mark.parametrize("scheme", ["paper", "stabilised"])
+def test_restore_continues_exactly(scheme):
+    sets = (f"numerics.scheme='{scheme}'",)
+    whole = tiny(*sets)
     out = collect(whole)
-    part = tiny()
-    first = collect(tiny("time.t_end=0.02"))
-    last = {k: v[-1] for k, v in first.items() if k != "t"}
+    part = tiny(*sets)
+    first = collect(tiny("time.t_end=0.02", *sets))
+    last = {k: None if v is None else v[-1] for k, v in first.items() if k != "t"}
+    assert (last["diffused"] is None) == (scheme == "paper")
     part.restore(io.Frame.from_dict(last))
     rest = collect(part)
     np.testing.assert_allclose(rest["x"][-1], out["x"][-1], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(rest["n"][-1], out["n"][-1], rtol=1e-12)
 
 
 def test_body_without_fluid_falls_freely():

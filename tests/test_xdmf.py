@@ -119,7 +119,9 @@ def test_xdmf_follows_appended_frames(tmp_path):
     xdmf.write_xdmf(path)
     n0 = 2
     fr = {
-        k: np.asarray(v)[None] for k, v in rollout.frame_of(sim.state).as_dict().items()
+        k: np.asarray(v)[None]
+        for k, v in rollout.frame_of(sim.state).as_dict().items()
+        if v is not None
     }
     fr["step"] = np.array([n0 * sim.save_every])
     fr["v"] = fr["v"] + 0.5  # a known speed for the new frame
