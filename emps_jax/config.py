@@ -52,6 +52,11 @@ class Scene:
         0.0  # m above the tank top that splashes may reach; 0: tank height
     )
     hydrostatic_start: bool = True  # start still water compressed by its weight
+    # random shift of each fluid particle's start, uniform in +-jitter l0 per
+    # axis: one member of an ensemble of the same scene (a single run of an
+    # impact is one realisation; the spread of such members is its scatter)
+    jitter: float = 0.0  # in l0, at most 0.25; 0: the lattice as built
+    seed: int = 0  # of the jitter's random numbers
 
 
 @dataclasses.dataclass(frozen=True)
@@ -479,6 +484,11 @@ def validate(cfg: Config) -> None:
         _positive(f"scene.tank[{k}]", size)
     if s.headroom < 0:
         raise ConfigError(f"scene.headroom must be >= 0, got {s.headroom}")
+    if not 0 <= s.jitter <= 0.25:
+        raise ConfigError(
+            f"scene.jitter must be in [0, 0.25] (l0), got {s.jitter}: at most "
+            "0.25 keeps every pair of particles at least l0/2 apart"
+        )
     if not cfg.bridge.enabled:  # a bridge's scene is checked by bridge.validate
         validate_scene(cfg)
     for key in ("rho0", "g", "mach"):

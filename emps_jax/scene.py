@@ -174,7 +174,11 @@ def build(cfg: Config, extra_bodies=(), extra_masses=()) -> SceneParticles:
         )
 
     rigid = body >= 0
-    x = np.concatenate([centres[fluid], centres[rigid], centres[wall], centres[dummy]])
+    water = centres[fluid]
+    if s.jitter > 0:  # one member of an ensemble of this scene
+        rng = np.random.default_rng(s.seed)
+        water = water + rng.uniform(-s.jitter, s.jitter, water.shape) * l0
+    x = np.concatenate([water, centres[rigid], centres[wall], centres[dummy]])
     ids = np.concatenate(
         [np.full(fluid.sum(), -1), body[rigid], np.full(wall.sum() + dummy.sum(), -1)]
     ).astype(np.int32)

@@ -66,3 +66,44 @@ def test_obstacle_becomes_wall():
     assert inside.sum() == 16
     assert set(sp.tag[inside]) <= {Tag.WALL, Tag.DUMMY}
     assert (sp.tag[inside] == Tag.WALL).sum() >= 12
+
+
+def jittered(jitter, seed=0):
+    cfg = config.from_dict(
+        {
+            "scene": {
+                "tank": [0.2, 0.1],
+                "fluid": [{"min": [0, 0], "max": [0.1, 0.05]}],
+                "jitter": jitter,
+                "seed": seed,
+            },
+            "numerics": {"l0": 0.01},
+        }
+    )
+    return build(cfg)
+
+
+def test_jitter_moves_the_fluid_only_within_its_bound_and_by_its_seed():
+    lattice, member = jittered(0.0), jittered(0.2, seed=1)
+    fluid = lattice.tag == Tag.FLUID
+    np.testing.assert_array_equal(member.tag, lattice.tag)
+    shift = (member.x - lattice.x) / 0.01
+    np.testing.assert_array_equal(shift[~fluid], 0.0)  # walls as built
+    assert np.abs(shift[fluid]).max() <= 0.2
+    assert np.abs(shift[fluid]).max() > 0.15  # it is used, uniformly
+    np.testing.assert_array_equal(jittered(0.2, seed=1).x, member.x)  # reproducible
+    assert not np.array_equal(jittered(0.2, seed=2).x, member.x)
+
+
+def test_too_large_a_jitter_is_refused_by_name():
+    with pytest.raises(config.ConfigError, match=r"scene\.jitter .* got 0\.3"):
+        config.validate(
+            config.from_dict(
+                {
+                    "scene": {
+                        "fluid": [{"min": [0, 0], "max": [0.1, 0.05]}],
+                        "jitter": 0.3,
+                    }
+                }
+            )
+        )
