@@ -46,9 +46,20 @@ def filtered(force, dt, filter_time, start):
     return out
 
 
+def longest_run(over: np.ndarray) -> int:
+    """The most consecutive True entries of a boolean history."""
+    if not over.any():
+        return 0
+    edges = np.diff(np.concatenate([[0], over.astype(int), [0]]))
+    return int(np.max(np.nonzero(edges == -1)[0] - np.nonzero(edges == 1)[0]))
+
+
 def scores(t, force, weight, dt) -> dict:
     """Peak F_v, peak |F_h| (in W) and the failure time at F_d = 0.5 W for
-    each filter of a (T, 3) net-load history."""
+    each filter of a (T, 3) net-load history; and how much the load
+    overshoots F_d: the impulse of F_v - F_d where positive (W ms) and the
+    longest time it stays above (ms), the measures a bearing's failure
+    under a short overload would hang on."""
     start = np.array([0.0, -weight])
     out = {}
     for ft in FILTERS:
@@ -60,15 +71,21 @@ def scores(t, force, weight, dt) -> dict:
             "peak_uplift_t": float(t[np.argmax(fv)]),
             "peak_horizontal": float(fh.max()),
             "failed_t": float(t[over[0]]) if over.size else None,
+            "impulse_over_W_ms": float(
+                np.sum(np.maximum(fv - CAPACITY, 0.0)) * dt * 1e3
+            ),
+            "longest_over_ms": longest_run(fv > CAPACITY) * dt * 1e3,
         }
     return out
 
 
-def one(l0_mm: float, dtype: str, scheme: str) -> dict:
+def one(l0_mm: float, dtype: str, scheme: str, sets: tuple = ()) -> dict:
+    """The held deck's loads of one run (``sets``: more overrides)."""
     overrides = [
         f"numerics.l0={l0_mm / 1000}",
         "bridge.bearing_capacity=1e9",
         f"time.t_end={T_END}",
+        *sets,
     ]
     cfg, sim, stats, wall, rec = store.probed_run(
         "bridge_section_2d", scheme, dtype, overrides
@@ -78,7 +95,12 @@ def one(l0_mm: float, dtype: str, scheme: str) -> dict:
     weight = float(sim.params.bodies.mass[deck]) * cfg.physics.g
     surface = rec["pressure_force"][:, deck, :2] - np.array([0.0, weight])  # net
     t = rec["step"] * sim.dt
-    keep = max(1, round(5e-4 / sim.dt))  # the history at 0.5 ms for the charts
+    keep = max(1, round(5e-4 / sim.dt))  # the history in 0.5 ms means, for the charts
+
+    def means(y):
+        blocks = len(y) // keep
+        return y[: blocks * keep].reshape(blocks, keep).mean(axis=1).round(4).tolist()
+
     return {
         "l0_mm": l0_mm,
         "dtype": dtype,
@@ -90,10 +112,10 @@ def one(l0_mm: float, dtype: str, scheme: str) -> dict:
         "weight": weight,
         "momentum": scores(t, force, weight, sim.dt),
         "surface": scores(t, surface, weight, sim.dt),
-        "t": t[::keep].round(5).tolist(),
-        "fv_raw": (force[::keep, 1] / weight).round(4).tolist(),
-        "fv_surface": (surface[::keep, 1] / weight).round(4).tolist(),
-        "fh_raw": (force[::keep, 0] / weight).round(4).tolist(),
+        "t": means(t),
+        "fv_raw": means(force[:, 1] / weight),
+        "fv_surface": means(surface[:, 1] / weight),
+        "fh_raw": means(force[:, 0] / weight),
     }
 
 

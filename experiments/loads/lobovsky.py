@@ -15,9 +15,11 @@ particles in reach, at every step. Against the experiment's mean curve
   impact time, the first tau with p* > 0.5, against 2.43.
 
     python experiments/loads/lobovsky.py [--res 20 40 80] [--schemes paper stabilised]
+        [--set KEY=VALUE ... --tag NAME]   # a variant, e.g. physics.mach=0.1
 
-Appends to results/lobovsky.json (a rerun skips what is there; --fresh
-starts over); ``plot.py`` draws the charts and the table.
+Appends to results/lobovsky.json, variants to lobovsky_variants.json (a
+rerun skips what is there; --fresh starts over); ``plot.py`` draws the
+charts and the table.
 """
 
 from __future__ import annotations
@@ -66,10 +68,10 @@ def measure(t, p, cfg) -> dict:
     }
 
 
-def one(res: int, scheme: str, dtype: str) -> dict:
+def one(res: int, scheme: str, dtype: str, sets: tuple = (), tag: str = "") -> dict:
     probe = f"output.probes=[{{point = [{SENSOR[0]}, {SENSOR[1]}], name = 'sensor1'}}]"
     cfg, sim, stats, wall, rec = store.probed_run(
-        "lobovsky_2d", scheme, dtype, [f"numerics.l0={H / res}", probe]
+        "lobovsky_2d", scheme, dtype, [f"numerics.l0={H / res}", probe, *sets]
     )
     p = rec["pressure"][:, 0]
     t = rec["step"] * sim.dt
@@ -80,6 +82,8 @@ def one(res: int, scheme: str, dtype: str) -> dict:
         "res": res,
         "scheme": scheme,
         "dtype": dtype,
+        "variant": tag,
+        "sets": list(sets),
         "particles": sim.n_particles,
         "steps": stats["steps"],
         "wall_s": round(wall, 1),
@@ -96,18 +100,27 @@ def main() -> None:
     ap.add_argument("--res", type=int, nargs="+", default=[20, 40, 80])
     ap.add_argument("--schemes", nargs="+", default=["paper", "stabilised"])
     ap.add_argument("--dtype", default="float64")
+    ap.add_argument("--set", dest="sets", nargs="*", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--tag", default="", help="the variant's name (with --set)")
     ap.add_argument("--fresh", action="store_true")
     args = ap.parse_args()
+    if args.sets and not args.tag:
+        ap.error("--set needs a --tag naming the variant")
+    suffix = f"|{args.tag}" if args.tag else ""
     jobs = {
-        f"{res}|{scheme}|{args.dtype}": {
+        f"{res}|{scheme}|{args.dtype}{suffix}": {
             "res": res,
             "scheme": scheme,
             "dtype": args.dtype,
+            "sets": tuple(args.sets),
+            "tag": args.tag,
         }
         for res in args.res
         for scheme in args.schemes
     }
-    store.run_all(OUT / "lobovsky.json", jobs, one, args.fresh)
+    # variants in a file of their own (a run of the defaults may be writing its)
+    name = "lobovsky_variants.json" if args.tag else "lobovsky.json"
+    store.run_all(OUT / name, jobs, one, args.fresh)
 
 
 if __name__ == "__main__":

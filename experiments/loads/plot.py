@@ -1,10 +1,10 @@
 """Tables and charts of the load studies (``lobovsky.py``,
-``bridge_convergence.py``) from their results files.
+``bridge_convergence.py``, ``bridge_scatter.py``) from their results files.
 
     python experiments/loads/plot.py
 
-Writes results/lobovsky.md, results/lobovsky.png, results/bridge_convergence.md
-and results/bridge_convergence.png (whatever of the two results exists).
+Writes results/lobovsky.md and .png, results/bridge_convergence.md and .png
+and results/bridge_scatter.md (whatever of the results exists).
 """
 
 from __future__ import annotations
@@ -23,30 +23,57 @@ from emps_jax import analysis  # noqa: E402
 OUT = Path(__file__).parent / "results"
 
 
+def noise_spectrum(r: dict) -> tuple[float, float]:
+    """Where the noise of a Lobovsky run lives: the frequency (Hz) of the
+    largest peak of the spectrum of its 5 ms mean minus its 50 ms mean over
+    tau 3-6.6, and the share of that noise's power between 20 and 120 Hz
+    (the water layer's acoustic modes, c / 4D, at Ma = 0.2)."""
+    tau, mean5 = np.asarray(r["tau"]), np.asarray(r["p_star_5ms"])
+    dt = (tau[1] - tau[0]) / np.sqrt(9.81 / 0.3)
+    slow = analysis.running_mean(mean5, max(1, round(0.05 / dt)))
+    window = (tau >= 3.0) & (tau <= 6.6)
+    noise = (mean5 - slow)[window]
+    power = np.abs(np.fft.rfft(noise - noise.mean())) ** 2
+    freq = np.fft.rfftfreq(noise.size, dt)
+    band = (freq >= 20) & (freq <= 120)
+    return float(freq[np.argmax(power)]), float(power[band].sum() / power.sum())
+
+
 def lobovsky() -> None:
     path = OUT / "lobovsky.json"
     if not path.exists():
         return
-    runs = sorted(
-        json.loads(path.read_text()).values(), key=lambda r: (r["res"], r["scheme"])
+    variants = OUT / "lobovsky_variants.json"
+    found = json.loads(path.read_text())
+    if variants.exists():
+        found |= json.loads(variants.read_text())
+    every = sorted(
+        found.values(),
+        key=lambda r: (bool(r.get("sets")), r["res"], r["scheme"]),
     )
+    runs = [r for r in every if not r.get("sets")]  # the charts: the defaults
     lines = [
         "Lobovsky et al. (2014) sensor 1, p* = p / (rho g H), tau 3-6.6, after a 5 ms "
         "running mean (`lobovsky.py`); experiment: peak 2.84, impact tau 2.43.",
         "",
-        "| H/l0 | scheme | dtype | particles | RMS | bias | noise (5 ms mean) | noise (per step) "
-        "| peak (5 ms) | peak (1 ms) | impact tau | wall s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| H/l0 | scheme | variant | dtype | particles | RMS | bias | noise (5 ms mean) "
+        "| noise (per step) | noise peak Hz | noise in 20-120 Hz | peak (5 ms) "
+        "| peak (1 ms) | impact tau | wall s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in runs:
+    for r in every:
+        variant = ", ".join(r.get("sets", [])) or "default"
         if "failed" in r:
             lines.append(
-                f"| {r['res']} | {r['scheme']} | {r['dtype']} | failed: {r['failed'][:120]} |"
+                f"| {r['res']} | {r['scheme']} | {variant} | {r['dtype']} "
+                f"| failed: {r['failed'][:120]} |"
             )
             continue
         lines.append(
-            f"| {r['res']} | {r['scheme']} | {r['dtype']} | {r['particles']} | {r['rms']:.3f} "
-            f"| {r['bias']:+.3f} | {r['noise']:.3f} | {r['noise_raw']:.3f} | {r['peak']:.2f} "
+            f"| {r['res']} | {r['scheme']} | {variant} | {r['dtype']} | {r['particles']} "
+            f"| {r['rms']:.3f} "
+            f"| {r['bias']:+.3f} | {r['noise']:.3f} | {r['noise_raw']:.3f} "
+            f"| {noise_spectrum(r)[0]:.0f} | {noise_spectrum(r)[1]:.0%} | {r['peak']:.2f} "
             f"| {r['peak_1ms']:.2f} | {r['impact_tau']:.3f} | {r['wall_s']:.0f} |"
         )
     (OUT / "lobovsky.md").write_text("\n".join(lines) + "\n")
@@ -108,9 +135,31 @@ def bridge() -> None:
                 + " | ".join(f"{x['peak_horizontal']:.2f}" for x in f)
                 + f" | {', '.join(when(x) for x in f)} | {r['wall_s']:.0f} |"
             )
+    lines += [
+        "",
+        "How far the load overshoots F_d = 0.5 W: the impulse of F_v - F_d where "
+        "positive (W ms) and the longest stretch above F_d (ms), for the low-pass of "
+        "0 (raw), 2 and 10 ms.",
+        "",
+        "| scheme | dtype | l0 mm | estimate | impulse raw | impulse 2 ms | impulse 10 ms "
+        "| longest raw | longest 2 ms | longest 10 ms |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in runs:
+        for est in ("momentum", "surface"):
+            if est not in r or "impulse_over_W_ms" not in r[est]["0ms"]:
+                continue
+            f = [r[est][k] for k in ("0ms", "2ms", "10ms")]
+            lines.append(
+                f"| {r['scheme']} | {r['dtype']} | {r['l0_mm']:g} | {est} | "
+                + " | ".join(f"{x['impulse_over_W_ms']:.2f}" for x in f)
+                + " | "
+                + " | ".join(f"{x['longest_over_ms']:.2f}" for x in f)
+                + " |"
+            )
     (OUT / "bridge_convergence.md").write_text("\n".join(lines) + "\n")
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    for ax, est in zip(axes, ("momentum", "surface"), strict=True):
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.6))
+    for ax, est in zip(axes[:2], ("momentum", "surface"), strict=True):
         for scheme, mark in (("paper", "o-"), ("stabilised", "s--")):
             for dtype in ("float64", "float32"):
                 rs = [
@@ -134,10 +183,78 @@ def bridge() -> None:
         ax.set_title(est)
         ax.invert_xaxis()
         ax.legend(fontsize=6)
+    ax = axes[2]
+    for scheme, mark in (("paper", "o-"), ("stabilised", "s--")):
+        for dtype in ("float64", "float32"):
+            rs = [
+                r
+                for r in runs
+                if r["scheme"] == scheme
+                and r["dtype"] == dtype
+                and "impulse_over_W_ms" in r.get("momentum", {}).get("0ms", {})
+            ]
+            if rs:
+                ax.plot(
+                    [r["l0_mm"] for r in rs],
+                    [r["momentum"]["0ms"]["impulse_over_W_ms"] for r in rs],
+                    mark,
+                    label=f"{scheme} {dtype}",
+                )
+    ax.set_xlabel("l0, mm")
+    ax.set_ylabel("impulse of F_v - F_d > 0, W ms")
+    ax.set_title("momentum, raw: overshoot of F_d")
+    ax.invert_xaxis()
+    ax.legend(fontsize=6)
     fig.tight_layout()
     fig.savefig(OUT / "bridge_convergence.png", dpi=90)
+
+
+def scatter() -> None:
+    """The table of ``bridge_scatter.py``: the members' spread."""
+    path = OUT / "bridge_scatter.json"
+    if not path.exists():
+        return
+    runs = [r for r in json.loads(path.read_text()).values() if "failed" not in r]
+    groups: dict = {}
+    for r in runs:
+        groups.setdefault(
+            (r["scheme"], r["dtype"], r["l0_mm"], r["jitter"]), []
+        ).append(r)
+    lines = [
+        "Bridge section, deck held, the same run with its fluid start jittered "
+        "(`bridge_scatter.py`, seeds 1..M): mean ± standard deviation over the "
+        "members (se: its standard error; min-max in brackets) of the "
+        "momentum-exchange load in W; "
+        "failure time of F_d = 0.5 W bearings in s.",
+        "",
+        "| scheme | dtype | l0 mm | jitter l0 | members | low-pass | peak F_v | "
+        "impulse over F_d, W ms | longest over F_d, ms | fails at, s | held |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+
+    def spread(values):
+        v = np.asarray(values, float)
+        if v.size == 0:
+            return "-"
+        sd = v.std(ddof=1) if v.size > 1 else 0.0
+        se = sd / np.sqrt(v.size)
+        return f"{v.mean():.2f} ± {sd:.2f} (se {se:.2f}) [{v.min():.2f}-{v.max():.2f}]"
+
+    for (scheme, dtype, l0, jitter), rs in sorted(groups.items()):
+        for key in ("0ms", "2ms", "10ms"):
+            s = [r["momentum"][key] for r in rs]
+            fails = [x["failed_t"] for x in s if x["failed_t"] is not None]
+            lines.append(
+                f"| {scheme} | {dtype} | {l0:g} | {jitter:g} | {len(rs)} | {key} | "
+                f"{spread([x['peak_uplift'] for x in s])} | "
+                f"{spread([x['impulse_over_W_ms'] for x in s])} | "
+                f"{spread([x['longest_over_ms'] for x in s])} | "
+                f"{spread(fails)} | {len(s) - len(fails)} |"
+            )
+    (OUT / "bridge_scatter.md").write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":
     lobovsky()
     bridge()
+    scatter()

@@ -19,7 +19,9 @@ def run_all(path: Path, jobs: dict[str, dict], run: Callable, fresh: bool) -> di
     ``fresh``); a run that raises is stored as its arguments and the error
     (an unstable setting is a result too). Prints each run's scalars."""
     path.parent.mkdir(exist_ok=True)
-    done = {} if fresh or not path.exists() else json.loads(path.read_text())
+    if fresh or not path.exists():
+        path.write_text("{}")
+    done = json.loads(path.read_text())
     for key, kwargs in jobs.items():
         if key in done:
             continue
@@ -27,6 +29,9 @@ def run_all(path: Path, jobs: dict[str, dict], run: Callable, fresh: bool) -> di
             done[key] = run(**kwargs)
         except Exception as exc:
             done[key] = kwargs | {"failed": f"{type(exc).__name__}: {exc}"[:400]}
+        # what another process running beside this one wrote is kept
+        latest = json.loads(path.read_text()) if path.exists() else {}
+        done = latest | {k: v for k, v in done.items() if k not in latest or k == key}
         path.write_text(json.dumps(done, indent=1))
         shown = {k: v for k, v in done[key].items() if not isinstance(v, list)}
         print(key, json.dumps(shown), flush=True)

@@ -1,0 +1,61 @@
+"""How much of the bridge deck's load is one realisation: the same run with
+its fluid particles' start moved by a millionth of l0.
+
+``bridge_section_2d`` held, as in ``bridge_convergence.py``, repeated with
+``scene.jitter`` (each fluid particle's start shifted uniformly within
++-jitter l0, default 1e-6, ``scene.seed`` 1..M). A perturbation that small
+changes nothing an engineer could control; if the members' peak loads,
+overshoot impulses and failure times still spread as far apart as the
+resolutions and precisions of ``bridge_convergence.py`` do, the impact is
+chaotic and a single run's peak does not converge: only the ensemble's
+statistics can.
+
+    python experiments/loads/bridge_scatter.py [--l0 8] [--members 6]
+        [--jitter 1e-6] [--scheme paper] [--dtype float64]
+
+Appends to results/bridge_scatter.json; ``plot.py`` writes the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import store
+from bridge_convergence import one
+
+OUT = Path(__file__).parent / "results"
+
+
+def member(l0_mm: float, dtype: str, scheme: str, jitter: float, seed: int) -> dict:
+    sets = (f"scene.jitter={jitter}", f"scene.seed={seed}")
+    run = one(l0_mm, dtype, scheme, sets)
+    scalars = {k: v for k, v in run.items() if not isinstance(v, list)}  # no histories
+    return scalars | {"jitter": jitter, "seed": seed}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--l0", type=float, nargs="+", default=[8])
+    ap.add_argument("--members", type=int, default=6)
+    ap.add_argument("--jitter", type=float, default=1e-6)
+    ap.add_argument("--scheme", default="paper")
+    ap.add_argument("--dtype", default="float64")
+    ap.add_argument("--fresh", action="store_true")
+    args = ap.parse_args()
+    jobs = {
+        f"{l0:g}|{args.dtype}|{args.scheme}|{args.jitter:g}|{seed}": {
+            "l0_mm": l0,
+            "dtype": args.dtype,
+            "scheme": args.scheme,
+            "jitter": args.jitter,
+            "seed": seed,
+        }
+        for l0 in args.l0
+        for seed in range(1, args.members + 1)
+    }
+    store.run_all(OUT / "bridge_scatter.json", jobs, member, args.fresh)
+
+
+if __name__ == "__main__":
+    main()
