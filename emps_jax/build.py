@@ -290,9 +290,14 @@ def replace_dtype(params: Params, state: State, dtype) -> tuple[Params, State]:
     """(params, state) with the particle fields and the fluid's params in
     ``dtype`` (bodies and bearings keep theirs)."""
     pt = state.particles
-    pt = pt.replace(**{k: getattr(pt, k).astype(dtype) for k in ("x", "v", "p", "n")})
-    if pt.diffused is not None:
-        pt = pt.replace(diffused=pt.diffused.astype(dtype))
+    floats = ("x", "v", "p", "n", "diffused")  # diffused: None in the paper scheme
+    pt = pt.replace(
+        **{
+            k: getattr(pt, k).astype(dtype)
+            for k in floats
+            if getattr(pt, k) is not None
+        }
+    )
     fluid_leaves = {
         f.name: jax.tree.map(lambda a: a.astype(dtype), getattr(params, f.name))
         for f in dataclasses.fields(Params)

@@ -434,8 +434,9 @@ class Run:
             out.update(tag=g["tag"][k], dropped=g["dropped"][k])
         else:  # a file written before particles could be dropped
             out.update(tag=self.tag, dropped=np.int64(0))
-        if "diffused" in g and not np.isnan(g["diffused"][k][:1]).any():
-            out["diffused"] = g["diffused"][k]
+        if "diffused" in g:  # NaN: a frame written before the run kept it
+            row = g["diffused"][k]
+            out["diffused"] = None if np.isnan(row[0]) else row
         b = self.bodies
         if b:
             for name in (*BODY_FIELDS, *PER_BODY_FIELDS, LOAD_FIELD):

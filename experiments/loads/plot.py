@@ -15,6 +15,7 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
+import lobovsky as lobovsky_case  # noqa: E402  (this folder's lobovsky.py)
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -29,7 +30,7 @@ def noise_spectrum(r: dict) -> tuple[float, float]:
     tau 3-6.6, and the share of that noise's power between 20 and 120 Hz
     (the water layer's acoustic modes, c / 4D, at Ma = 0.2)."""
     tau, mean5 = np.asarray(r["tau"]), np.asarray(r["p_star_5ms"])
-    dt = (tau[1] - tau[0]) / np.sqrt(9.81 / 0.3)
+    dt = (tau[1] - tau[0]) / np.sqrt(9.81 / lobovsky_case.H)  # tau = t sqrt(g/H)
     slow = analysis.running_mean(mean5, max(1, round(0.05 / dt)))
     window = (tau >= 3.0) & (tau <= 6.6)
     noise = (mean5 - slow)[window]
