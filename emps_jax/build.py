@@ -268,6 +268,7 @@ def build(cfg: Config, dt: float | None = None) -> Assembly:
         continuity=nu.scheme == "stabilised",
         diffusion=nu.scheme == "stabilised" and nu.density_diffusion > 0,
         shifting=nu.scheme == "stabilised" and nu.shifting > 0,
+        corrected_gradient=nu.gradient == "corrected",
         drop_escaped=nu.on_escape == "drop",
     )
     neighbours = Neighbours(

@@ -285,7 +285,14 @@ def info_lines(run) -> list[str]:
         lines.append(
             f"probes: {len(t)} samples of {int(pr['every'])} step(s){span}; "
             f"body loads at that rate"
-            + (f"; sensors {', '.join(pr['names'])}" if pr["names"] else "")
+            + (
+                "; sensors "
+                + ", ".join(
+                    f"{n} ({k})" for n, k in zip(pr["names"], pr["kinds"], strict=True)
+                )
+                if pr["names"]
+                else ""
+            )
         )
     return lines
 

@@ -79,6 +79,12 @@ class Numerics:
     # paper: n from (9) at every step, as Oochi et al.; stabilised: n carried
     # by the continuity counterpart of (9) with the two remedies below
     scheme: str = "paper"  # paper | stabilised
+    # the pressure gradient: paper, (2) with P_i + P_j; corrected, P_j minus
+    # the neighbourhood's least P (Koshizuka & Oka 1996) with the corrective
+    # matrix of Khayyer & Gotoh (2011), blind to the pressure level: a held
+    # deck's buoyancy right, a still tank less still (docs/loads.md); paper
+    # scheme only
+    gradient: str = "paper"  # paper | corrected
     # delta of the density diffusion (Fourtakas et al. 2019, hydrostatic part
     # removed; DualSPHysics' 0.1); stabilised only, 0: off
     density_diffusion: float = 0.1
@@ -164,12 +170,16 @@ class Bridge:
 
 @dataclasses.dataclass(frozen=True)
 class Probe:
-    """A pressure sensor (``[[output.probes]]``): the mean pressure of the
-    fluid and wall particles within ``radius`` of ``point``, Pa (0: dry)."""
+    """A pressure sensor (``[[output.probes]]``) at ``point``, Pa (0: dry).
+    ``kind = "mean"``: the mean pressure of the fluid and wall particles
+    within ``radius``; ``kind = "shepard"``: the fluid particles' pressure
+    weighted by (1 - r^2/radius^2)^3 and normalised (a fluid-only
+    interpolation, the way SPH codes sample a wall pressure)."""
 
     point: tuple[float, ...]  # m, the sensor's centre (d numbers)
-    radius: float = 0.0  # m; 0: 1.5 l0
+    radius: float = 0.0  # m; 0: 1.5 l0 ("mean") or 2 l0 ("shepard")
     name: str = ""  # "": probe<k>
+    kind: str = "mean"  # "mean" or "shepard"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -195,6 +205,7 @@ class Config:
 
 
 SCHEMES = ("paper", "stabilised")
+GRADIENTS = ("paper", "corrected")
 
 # keys that earlier versions wrote into run files and that no longer exist;
 # ``from_dict(..., stored=True)`` (reading a run file) passes over them
@@ -228,6 +239,9 @@ BLOCK_KEYS = {
 }
 
 
+PROBE_KINDS = ("mean", "shepard")
+
+
 def _probes(value: Any) -> tuple[Probe, ...]:
     """[[output.probes]] tables -> Probes, refusing unknown or bad keys."""
     if not isinstance(value, list):
@@ -239,10 +253,10 @@ def _probes(value: Any) -> tuple[Probe, ...]:
         where = f"output.probes[{k}]"
         if not isinstance(item, dict) or "point" not in item:
             raise ConfigError(f"{where} must be a table with a point, got {item!r}")
-        unknown = set(item) - {"point", "radius", "name"}
+        unknown = set(item) - {"point", "radius", "name", "kind"}
         if unknown:
             raise ConfigError(
-                f"unknown key {where}.{sorted(unknown)[0]}; known: point, radius, name"
+                f"unknown key {where}.{sorted(unknown)[0]}; known: point, radius, name, kind"
             )
         point = item["point"]
         if not isinstance(point, list) or not all(
@@ -255,7 +269,12 @@ def _probes(value: Any) -> tuple[Probe, ...]:
         name = item.get("name", "")
         if not isinstance(name, str):
             raise ConfigError(f"{where}.name must be a string, got {name!r}")
-        out.append(Probe(tuple(float(v) for v in point), float(radius), name))
+        kind = item.get("kind", "mean")
+        if kind not in PROBE_KINDS:
+            raise ConfigError(
+                f"{where}.kind must be one of {', '.join(PROBE_KINDS)}, got {kind!r}"
+            )
+        out.append(Probe(tuple(float(v) for v in point), float(radius), name, kind))
     return tuple(out)
 
 
@@ -521,6 +540,16 @@ def validate(cfg: Config) -> None:
     if nu.scheme not in SCHEMES:
         raise ConfigError(
             f"numerics.scheme must be one of {', '.join(SCHEMES)}, got {nu.scheme!r}"
+        )
+    if nu.gradient not in GRADIENTS:
+        raise ConfigError(
+            f"numerics.gradient must be one of {', '.join(GRADIENTS)}, got {nu.gradient!r}"
+        )
+    if nu.gradient == "corrected" and nu.scheme != "paper":
+        raise ConfigError(
+            "numerics.gradient = 'corrected' is built for numerics.scheme = 'paper' "
+            f"only, got scheme {nu.scheme!r}: set numerics.gradient = 'paper' or "
+            "numerics.scheme = 'paper'"
         )
     for key in ("density_diffusion", "shifting", "shifting_surface"):
         if getattr(nu, key) < 0:

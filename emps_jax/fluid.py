@@ -324,10 +324,20 @@ def shifted(static: Static, params: Params, x_new, v_new, grad_c, tag):
 
 
 def pressure_gradient(static: Static, params: Params, x_star, p, idx, tag):
-    """<grad P> of (2) over the moving rows at r*, (N, d) Pa/m (0 past them)."""
+    """<grad P> over the moving rows at r*, (N, d) Pa/m (0 past them): (2),
+    or with ``numerics.gradient = "corrected"`` the corrected gradient
+    (``kernels.corrected_gradient``)."""
     rows = _rows(static, x_star.shape[0])[0]
     grad_p = kernels.pressure_gradient(
-        x_star, idx, tag, p, static.re_gradient, params.ref_gradient, static.l0, rows
+        x_star,
+        idx,
+        tag,
+        p,
+        static.re_gradient,
+        params.ref_gradient,
+        static.l0,
+        rows,
+        corrected=static.corrected_gradient,
     )
     return _pad_rows(grad_p, x_star.shape[0])
 

@@ -26,7 +26,8 @@ Layout (docs/run-file.md):
     probes/t, step   (T,) s, int: the probe samples, each the mean of the
                      ``output.probe_dt`` of steps (default: one) ending at ``step``
     probes/pressure  (T, P) Pa of the ``[[output.probes]]`` sensors; attrs
-                     names (P,), points (P, d) m, radii (P,) m, every (steps)
+                     names (P,), points (P, d) m, radii (P,) m, kinds (P,)
+                     ("mean" or "shepard"), every (steps)
     probes/force, torque, pressure_force  (T, B, 3) of each body: (13), (14)
                      and the surface-integrated pressure (where there are bodies)
 Frames are appended and flushed after every chunk, so a killed run leaves a
@@ -227,6 +228,7 @@ class RunWriter:
                 names=list(probes.names),
                 points=probes.points,
                 radii=probes.radii,
+                kinds=["shepard" if k else "mean" for k in probes.shepard],
                 every=probes.every,
             )
             pr.create_dataset("t", shape=(0,), maxshape=(None,), dtype="f8")
@@ -339,6 +341,8 @@ def _read_probes(f: h5py.File) -> dict:
     out = {k: v[:n] for k, v in out.items()}
     out["names"] = [str(a) for a in g.attrs["names"]]
     out |= {k: g.attrs[k] for k in ("points", "radii", "every")}
+    # files written before probes had a kind hold "mean" sensors only
+    out["kinds"] = [str(a) for a in g.attrs.get("kinds", ["mean"] * len(out["names"]))]
     return out
 
 
@@ -359,7 +363,8 @@ class Run:
     (-1: not failed), failed_time (B,) s (NaN: not failed); empty without
     bodies), probes (dict: every dataset of ``probes/*``, t (T,) s, step,
     pressure (T, P) Pa, force, torque, pressure_force (T, B, 3), and the
-    sensors' names, points, radii and ``every``; empty in a file without).
+    sensors' names, points, radii, kinds and ``every``; empty in a file
+    without).
     ``config``: the run's ``Config`` (parsed on first use), ``frame(k)``:
     frame k as a ``Frame``.
     Raises ``RunFileError`` for a missing file or one that is not a run.

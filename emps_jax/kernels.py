@@ -324,6 +324,69 @@ def gradient_term(pairs: Pairs, p_sum: Array, re: float) -> Array:
     return scaled(coef, pairs.dx)
 
 
+def neighbourhood_minimum(x, idx, tag, p, rows: int, safe_r: float) -> Array:
+    """P_hat_i = min(P_i, P_j over the ``pushes`` neighbours) of the first
+    ``rows`` rows (Koshizuka & Oka 1996): (rows,) Pa."""
+    pairs = pairs_of(x, idx[:rows], tag, safe_r)
+    mask = pairs.valid & pushes(pairs.tag_j)
+    least = jnp.min(jnp.where(mask, p[pairs.j], jnp.inf), axis=1)
+    return jnp.minimum(p[:rows], least)
+
+
+def corrected_gradient_terms(pairs: Pairs, dp: Array, re: float) -> dict:
+    """The pair terms of the corrected gradient over ``pushes`` neighbours:
+    "dp", dp w_grad(r) (x_j - x_i) / r^2 (a ``Vector``), and "m",
+    the d(d+1)/2 distinct entries of w_grad(r) (x_j - x_i)(x_j - x_i)^T / r^2
+    (row by row, upper triangle). dp: P_j - P_hat_i of each pair, Pa (>= 0:
+    every pair pushes its particles apart, as (2) does)."""
+    mask = pairs.valid & pushes(pairs.tag_j)
+    coef = jnp.where(mask, weight_gradient(pairs.r, re) / pairs.r**2, 0.0)
+    dim = len(pairs.dx)
+    m = tuple(
+        coef * pairs.dx[a] * pairs.dx[b] for a in range(dim) for b in range(a, dim)
+    )
+    return {"dp": scaled(coef * dp, pairs.dx), "m": m}
+
+
+# det C below which a particle's neighbours span too little of the space
+# for the corrective matrix (splash, a pair on a line): (2)'s scale alone
+CORRECTION_FLOOR = 0.2
+
+
+def corrected_gradient(dp_sum: Array, m_sum: tuple, dim: int, ref: Reference):
+    """<grad P>_i = C_i^-1 d/n0_grad sum_j (P_j - P_hat_i) (x_j - x_i)/r^2 w_grad,
+    C_i = d/n0_grad sum_j (x_j - x_i)(x_j - x_i)^T / r^2 w_grad: Koshizuka
+    & Oka (1996)'s gradient with the corrective matrix of Khayyer & Gotoh
+    (2011). C = I on a full lattice; the P_hat_i term is what (2)'s P_i
+    term is, but of size (P_i - P_hat_i) ~ |grad P| l0 instead of P_i (which
+    made a held deck's buoyancy err by 10-50 %, docs/loads.md).
+    Where det C < ``CORRECTION_FLOOR``, C = I.
+    dp_sum (R, d), m_sum: the "m" sums of ``corrected_gradient_terms``, each
+    (R,). Returns (R, d) Pa/m."""
+    scale = gradient_scale(dim, ref)
+    g = scale * dp_sum
+    m = [scale * a for a in m_sum]
+    if dim == 2:
+        a, b, c = m
+        det = a * c - b * b
+        adj = ((c, -b), (-b, a))
+    else:
+        a, b, c, d, e, f = m  # xx xy xz yy yz zz
+        adj = (
+            (d * f - e * e, c * e - b * f, b * e - c * d),
+            (c * e - b * f, a * f - c * c, b * c - a * e),
+            (b * e - c * d, b * c - a * e, a * d - b * b),
+        )
+        det = a * adj[0][0] + b * adj[0][1] + c * adj[0][2]
+    ok = det > CORRECTION_FLOOR
+    inv_det = jnp.where(ok, 1.0 / jnp.where(ok, det, 1.0), 0.0)
+    solved = jnp.stack(
+        [sum(adj[r][k] * g[:, k] for k in range(dim)) * inv_det for r in range(dim)],
+        axis=1,
+    )
+    return jnp.where(ok[:, None], solved, g)
+
+
 def laplacian_term(pairs: Pairs, du: Vector, re: float) -> Vector:
     """(u_j - u_i) w(r) over ``pushes`` neighbours; summed and scaled by
     2d / (lambda0 n0), eq. (3). du: u_j - u_i, a ``Vector``."""
@@ -378,11 +441,14 @@ def pressure_gradient(
     ref: Reference,
     safe_r: float,
     rows=None,
+    corrected: bool = False,
 ) -> Array:
     """<grad P>_i = d/n0_grad sum_j (P_j + P_i) (x_j - x_i)/r^2 w_grad(r) (eq. 2)
-    of the first ``rows`` rows of idx (all by default). p: (N,) Pa.
-    Returns (rows, d), Pa/m."""
+    of the first ``rows`` rows of idx (all by default); ``corrected``: that of
+    ``corrected_gradient`` instead. p: (N,) Pa. Returns (rows, d), Pa/m."""
     rows = idx.shape[0] if rows is None else rows
+    if corrected:
+        return _corrected_pressure_gradient(x, idx, tag, p, re, ref, safe_r, rows)
     total = field_sum(
         lambda pr, p_i, p_j: gradient_term(pr, p_i + p_j, re),
         x,
@@ -394,6 +460,26 @@ def pressure_gradient(
         safe_r,
     )
     return gradient_scale(x.shape[1], ref) * total
+
+
+def _corrected_pressure_gradient(x, idx, tag, p, re, ref, safe_r, rows: int):
+    """``corrected_gradient`` (Koshizuka & Oka's P_j - P_hat_i with the
+    corrective matrix) of the first ``rows`` rows of idx: a pass for P_hat
+    and one for the sums. p: (N,) Pa. Returns (rows, d), Pa/m."""
+    dim = x.shape[1]
+    p_hat = neighbourhood_minimum(x, idx, tag, p, rows, safe_r)
+    fields = {"p": p, "p_hat": jnp.concatenate([p_hat, p[rows:]])}
+
+    def term(pairs, own, nb):
+        return corrected_gradient_terms(pairs, nb["p"] - own["p_hat"], re)
+
+    entries = dim * (dim + 1) // 2
+    init = {
+        "dp": jnp.zeros((rows, dim), x.dtype),
+        "m": tuple(jnp.zeros(rows, x.dtype) for _ in range(entries)),
+    }
+    sums = field_sum(term, x, fields, tag, idx, rows, init, safe_r)
+    return corrected_gradient(sums["dp"], sums["m"], dim, ref)
 
 
 def laplacian(

@@ -46,7 +46,8 @@ class Static:
     (``numerics.scheme = "stabilised"``) instead of summed by (9) at every
     step; walls and bodies keep (9).  diffusion, shifting: the density
     diffusion and the particle shifting are on (stabilised scheme,
-    coefficient > 0).  drop_escaped: a fluid particle that leaves the domain
+    coefficient > 0).  corrected_gradient: grad P by the corrective matrix
+    (``numerics.gradient = "corrected"``) instead of (2).  drop_escaped: a fluid particle that leaves the domain
     is made inactive instead of stopping the run (``numerics.on_escape``).
     """
 
@@ -65,6 +66,7 @@ class Static:
     continuity: bool = False
     diffusion: bool = False
     shifting: bool = False
+    corrected_gradient: bool = False
     drop_escaped: bool = False
 
     @property

@@ -1,9 +1,11 @@
 """Pressure probes and body loads at the step rate, not the frame rate.
 
-A case declares sensors as ``[[output.probes]]`` (a point and a radius); at
-every step the engine records, beside the bodies' loads, each sensor's mean
-pressure over the fluid and wall particles within its radius (the frames'
-``analysis.probe_pressure``, evaluated inside the step). The host then
+A case declares sensors as ``[[output.probes]]`` (a point, a radius and a
+kind); at every step the engine records, beside the bodies' loads, each
+sensor's pressure: the mean over the fluid and wall particles within its
+radius (kind "mean", the frames' ``analysis.probe_pressure`` evaluated inside
+the step) or a Shepard interpolation of the fluid particles alone (kind
+"shepard"). The host then
 averages blocks of ``output.probe_dt`` (one step by default) and the run
 file keeps them under ``probes/`` (``io`` module docstring), so a 0.1 ms
 impact is seen even when frames are 10 ms apart.
@@ -22,30 +24,37 @@ from .state import State, Tag
 
 @dataclasses.dataclass(frozen=True)
 class ProbeSet:
-    """The sensors of a run: names (P,), points (P, d) m, radii (P,) m, and
-    ``every``: steps averaged into one sample."""
+    """The sensors of a run: names (P,), points (P, d) m, radii (P,) m,
+    shepard (P,) bool (the kind), and ``every``: steps averaged into one
+    sample."""
 
     names: tuple[str, ...]
     points: np.ndarray
     radii: np.ndarray
+    shepard: np.ndarray
     every: int
 
     @classmethod
     def of(cls, cfg: Config, dt: float) -> ProbeSet:
-        """The sensors of ``cfg.output`` (radius 0: 1.5 l0), sampled every
-        ``output.probe_dt`` (0: every step of ``dt`` s)."""
+        """The sensors of ``cfg.output`` (radius 0: 1.5 l0 for "mean", 2 l0
+        for "shepard"), sampled every ``output.probe_dt`` (0: every step of
+        ``dt`` s)."""
         out, l0, dim = cfg.output, cfg.numerics.l0, cfg.scene.dim
         names = tuple(p.name or f"probe{k}" for k, p in enumerate(out.probes))
         points = np.array([p.point for p in out.probes], float).reshape(-1, dim)
-        radii = np.array([p.radius or 1.5 * l0 for p in out.probes], float)
+        shepard = np.array([p.kind == "shepard" for p in out.probes], bool)
+        default = np.where(shepard, 2.0 * l0, 1.5 * l0)
+        radii = np.array([p.radius for p in out.probes], float)
+        radii = np.where(radii > 0, radii, default)
         every = max(1, round(out.probe_dt / dt)) if out.probe_dt > 0 else 1
-        return cls(names, points, radii, every)
+        return cls(names, points, radii, shepard, every)
 
     def recorder(self):
         """``record(state) -> dict`` for ``rollout.make_chunk``'s
         ``record_step``: "step" (), "pressure" (P,) Pa, and the bodies'
         "force", "torque" (13)(14) and "pressure_force" (B, 3)."""
         points, radii = jnp.asarray(self.points), jnp.asarray(self.radii)
+        shepard = jnp.asarray(self.shepard)
 
         def record(s: State) -> dict:
             pt = s.particles
@@ -57,23 +66,34 @@ class ProbeSet:
             }
             if len(self.names):
                 out["pressure"] = sensor_pressures(
-                    pt.x, pt.tag, pt.p, points.astype(pt.x.dtype), radii
+                    pt.x, pt.tag, pt.p, points.astype(pt.x.dtype), radii, shepard
                 )
             return out
 
         return record
 
 
-def sensor_pressures(x, tag, p, points, radii):
-    """Mean pressure of the fluid and wall particles within radii (P,) of
-    points (P, d), (P,) Pa; 0 where none is (a dry sensor). x (N, d),
-    tag (N,), p (N,)."""
-    wet = (tag == Tag.FLUID) | (tag == Tag.WALL)
+def sensor_pressures(x, tag, p, points, radii, shepard=None):
+    """Each sensor's pressure, (P,) Pa; 0 where no particle is in reach (a
+    dry sensor). x (N, d), tag (N,), p (N,); points (P, d), radii (P,) m;
+    shepard (P,) bool (None: all False).
+
+    A "mean" sensor averages the fluid and wall particles within its radius
+    R with equal weights; a "shepard" sensor weights the fluid particles
+    alone by (1 - r^2/R^2)^3 and divides by the sum of the weights."""
+    if shepard is None:
+        shepard = jnp.zeros(points.shape[0], bool)
+    fluid = tag == Tag.FLUID
+    wet = fluid | (tag == Tag.WALL)
     d2 = jnp.sum((x[None, :, :] - points[:, None, :]) ** 2, axis=2)  # (P, N)
-    near = wet[None, :] & (d2 < (radii * radii)[:, None])
-    count = jnp.sum(near, axis=1)
-    total = jnp.sum(jnp.where(near, p[None, :], 0.0), axis=1)
-    return jnp.where(count > 0, total / jnp.maximum(count, 1), 0.0)
+    q2 = d2 / (radii * radii)[:, None]
+    smooth = jnp.where(fluid[None, :], jnp.clip(1.0 - q2, 0.0, None) ** 3, 0.0)
+    flat = jnp.where(wet[None, :] & (q2 < 1.0), 1.0, 0.0)
+    weight = jnp.where(shepard[:, None], smooth, flat)
+    total_weight = jnp.sum(weight, axis=1)
+    total = jnp.sum(weight * p[None, :], axis=1)
+    safe = jnp.where(total_weight > 0, total_weight, 1.0)
+    return jnp.where(total_weight > 0, total / safe, 0.0)
 
 
 class Sampler:

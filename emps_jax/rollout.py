@@ -650,11 +650,17 @@ class Simulation:
         if flags & Error.RUNAWAY:
             speed = np.sqrt(np.nansum(v * v, axis=1))
             i = int(np.nanargmax(np.where(active, speed, 0)))
-            parts.append(
-                f"particle {i} ({Tag(self.particles.tag[i]).name.lower()}) reached "
-                f"{speed[i]:.3g} m/s, over the runaway speed {runaway:.3g} m/s "
-                f"(numerics.runaway_speed = {nu.runaway_speed} u_max)"
-            )
+            kind = Tag(self.particles.tag[i]).name.lower()
+            limit = f"the runaway speed {runaway:.3g} m/s (numerics.runaway_speed = {nu.runaway_speed} u_max)"
+            if speed[i] > runaway:
+                parts.append(
+                    f"particle {i} ({kind}) reached {speed[i]:.3g} m/s, over {limit}"
+                )
+            else:  # the frame kept is the state after the step that tripped it
+                parts.append(
+                    f"a particle went past {limit}; in the frame kept the fastest is "
+                    f"particle {i} ({kind}) at {speed[i]:.3g} m/s"
+                )
         if flags & Error.ESCAPED:
             lo, hi = self.particles.domain_lo, self.particles.domain_hi
             out = np.nonzero(active & np.any((x < lo) | (x > hi), axis=1))[0]

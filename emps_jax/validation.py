@@ -1,6 +1,6 @@
 """Reference cases against published data and exact solutions: the Martin &
-Moyce (1952) surge front, still water against rho g H, a floating box against
-Archimedes. Each runs a case of ``emps_jax/cases`` through ``Simulation`` and
+Moyce (1952) surge front, still water against rho g H, a floating box and a
+held, submerged bridge deck against Archimedes. Each runs a case of ``emps_jax/cases`` through ``Simulation`` and
 returns what it measured; ``tests/validation`` asserts on it and the scripts
 of ``experiments/`` record and plot it.
 """
@@ -263,4 +263,56 @@ def floating_box(overrides=(), case: str = "floating_box_2d") -> dict:
         "_z": z,
         "_surface": surface,
         "_height": height,
+    }
+
+
+def submerged_deck_settings(l0: float) -> list[str]:
+    """The overrides of ``bridge_section_2d`` that ``submerged_deck`` runs."""
+    return [
+        f"numerics.l0={l0}",
+        "scene.tank=[0.4, 0.26]",
+        "bridge.x=0.11",
+        "bridge.reservoir_length=0.0",
+        "bridge.still_water=0.2",
+        "bridge.clearance=-0.12",
+        "bridge.bearing_capacity=inf",
+        "time.settle=0.3",
+        "time.settle_damping=0.003",
+        "time.t_end=0.6",
+        "time.save_dt=0.05",
+    ]
+
+
+def submerged_deck(l0: float, overrides=()) -> dict:
+    """The bridge section's deck (``bridge_section_2d``) held, fully
+    submerged in still water 0.2 m deep (soffit 0.08 m, deck top 0.04 m
+    under the surface), in a tank 0.4 m long: the fluid's mean vertical
+    force over t = 0.1-0.6 s, at every step, after a damped settling of
+    0.3 s before t = 0, against Archimedes' rho g V with V = (deck
+    particles) l0^2. The self-weight, also in F of (13), is taken out.
+
+    Returns a dict: "error" (F / (rho g V) - 1), "force" and "archimedes"
+    N/m, "particles", "wall_s", and "held_still" (the deck never moved)."""
+    cfg = config.load(
+        "bridge_section_2d", submerged_deck_settings(l0) + list(overrides)
+    )
+    sim = Simulation.from_config(cfg)
+    start = np.asarray(sim.state.bodies.x)
+    samples: list[dict] = []
+    stats = sim.run(on_probes=samples.append, progress=False)
+    t = np.concatenate([s["step"] for s in samples]) * sim.dt
+    force = np.concatenate([s["force"][:, -1, 1] for s in samples])
+    weight = float(sim.params.bodies.mass[-1]) * cfg.physics.g
+    deck = int(np.sum(sim.particles.body == sim.static.n_bodies - 1))
+    archimedes = cfg.physics.rho0 * cfg.physics.g * deck * l0**cfg.scene.dim
+    measured = float((force[t >= 0.1] + weight).mean())
+    return {
+        "l0": l0,
+        "error": measured / archimedes - 1,
+        "force": measured,
+        "archimedes": archimedes,
+        "particles": sim.n_particles,
+        "wall_s": stats["wall_s"],
+        "held_still": bool(sim.state.bearings.held[-1])
+        and np.array_equal(np.asarray(sim.state.bodies.x), start),
     }

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from emps_jax import bearings, bridge, config
+from emps_jax import bearings, bridge, config, validation
 from emps_jax.config import ConfigError
 from emps_jax.rollout import Simulation
 from emps_jax.state import Tag
@@ -109,45 +109,16 @@ def test_bearing_rule_16_holds_until_uplift_exceeds_capacity_then_stays_failed()
     assert float(b.peak_horizontal[0]) == 3.0
 
 
-def _submerged():
-    return section(
-        "scene.tank=[0.4, 0.26]",
-        "bridge.x=0.11",
-        "bridge.reservoir_length=0.0",
-        "bridge.still_water=0.2",
-        "bridge.clearance=-0.12",
-        "bridge.bearing_capacity=inf",
-        "time.settle=0.5",
-        "time.settle_damping=0.003",
-        "time.t_end=1.0",
-        "time.save_dt=0.02",
-    )
-
-
-def test_held_submerged_deck_carries_its_buoyancy():
-    """Archimedes: the fluid's vertical force on a held, fully submerged deck
-    is rho g V, V = (body particles) l0^2, averaged over 0.8 s after a damped
-    settling of the still water (0.5 s before t = 0); the self-weight (also in
-    F of (13)) is taken out separately. Frame means scatter by about 10 %."""
-    sim = Simulation.from_config(_submerged())
-    frames, _ = sim.run_to_arrays()
-    assert bool(frames["body_held"][-1, 0])  # never released
-    mass = float(sim.params.bodies.mass[0])
-    g, rho = sim.cfg.physics.g, sim.cfg.physics.rho0
-    fluid_force = frames["body_force"][:, 0, 1] + mass * g
-    late = frames["t"] >= 0.2
-    volume = int(np.sum(sim.particles.body == 0)) * sim.static.l0**2
-    archimedes = rho * g * volume
-    measured = float(fluid_force[late].mean())
-    error = measured / archimedes - 1
-    print(
-        f"submerged deck: fluid force {measured:.4g} N/m, rho g V = {archimedes:.4g} N/m, "
-        f"error {100 * error:+.1f} % (frame scatter {100 * np.std(fluid_force[late]) / archimedes:.0f} %); "
-        f"weight {mass * g:.4g} N/m"
-    )
-    assert abs(error) < 0.05
-    # the deck did not move
-    np.testing.assert_array_equal(frames["body_x"][-1], frames["body_x"][0])
+@pytest.mark.parametrize("l0", [0.006, 0.008])
+def test_held_submerged_deck_carries_its_buoyancy(l0):
+    """Archimedes with the corrected gradient at two resolutions
+    (``validation.submerged_deck``): the paper's (2) errs here by +44 % and
+    +29 %, its P_i + P_j term reading the pressure level where the fluid
+    beside the one-layer slab sits off the lattice (docs/loads.md)."""
+    r = validation.submerged_deck(l0, ["numerics.gradient='corrected'"])
+    print(f"submerged deck, l0 = {l0} m, corrected gradient: {100 * r['error']:+.1f} %")
+    assert r["held_still"]
+    assert abs(r["error"]) < 0.05
 
 
 def test_deck_fails_exactly_when_capacity_is_below_the_peak_uplift():

@@ -65,6 +65,11 @@ def test_toml_round_trip_and_overrides():
         (base(numerics={"l0": "fine"}), ["numerics.l0", "number"]),
         (base(time={"save_dt": 2.0}), ["time.save_dt"]),
         (base(numerics={"l0": 0.5}), ["numerics.l0", "thinnest"]),
+        (base(numerics={"gradient": "khayyer"}), ["numerics.gradient", "'khayyer'"]),
+        (
+            base(numerics={"gradient": "corrected", "scheme": "stabilised"}),
+            ["numerics.gradient = 'corrected'", "'stabilised'", "scheme = 'paper'"],
+        ),
     ],
 )
 def test_bad_configuration_names_key_and_value(data, words):

@@ -235,3 +235,42 @@ def test_file_without_frame_tags_reads_its_particle_tags(tmp_path):
         assert run.n_frames == F
         np.testing.assert_array_equal(run.frame(1).tag, tag)
         assert run.frame(1).dropped == 0
+
+
+def test_shepard_sensor_weights_fluid_alone_and_reads_a_linear_field_at_its_centre():
+    """A "shepard" sensor leaves wall particles out and, on a lattice
+    symmetric about its point, reads a linear pressure field exactly at the
+    point (the weights are even in r); a "mean" sensor beside it averages
+    the wall in."""
+    import jax.numpy as jnp
+
+    from emps_jax.probes import sensor_pressures
+    from emps_jax.state import Tag
+
+    l0 = 0.01
+    g = (np.arange(-3, 4) * l0).astype(float)
+    x = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    p = 1000.0 + 2e4 * x[:, 0] - 5e3 * x[:, 1]
+    tag = np.full(len(x), Tag.FLUID, np.int8)
+    wall = np.isclose(x[:, 0], 0.0) & np.isclose(x[:, 1], 0.0)
+    tag[wall] = Tag.WALL  # a wall particle at the centre, reading far off
+    p[wall] = 1e6
+    got = sensor_pressures(
+        jnp.asarray(x),
+        jnp.asarray(tag),
+        jnp.asarray(p),
+        jnp.zeros((2, 2)),
+        jnp.asarray([2.5 * l0, 1.5 * l0]),
+        jnp.asarray([True, False]),
+    )
+    np.testing.assert_allclose(float(got[0]), 1000.0, rtol=1e-12)
+    reach = np.sum(x**2, axis=1) < (1.5 * l0) ** 2
+    np.testing.assert_allclose(float(got[1]), p[reach].mean(), rtol=1e-12)
+    assert float(got[1]) > 1e5  # the mean took the wall in
+
+
+def test_probe_kind_is_checked_by_name():
+    with pytest.raises(config.ConfigError, match=r"output.probes\[0\].kind"):
+        config.load(
+            "lobovsky_2d", ["output.probes=[{point = [1.61, 0.003], kind = 'kernel'}]"]
+        )

@@ -29,9 +29,10 @@ def sets(extra=()):
     return out
 
 
-# a sensor inside the water column, sampled at every step
+# two sensors of either kind inside the water column, sampled at every step
 PROBE = [
-    "output.probes=[{point = [0.02, 0.02], name = 'inside'}]",
+    "output.probes=[{point = [0.02, 0.02], name = 'inside'}, "
+    "{point = [0.02, 0.02], name = 'inside_fluid', kind = 'shepard'}]",
     "output.probe_dt=1e-9",
 ]
 
@@ -66,13 +67,15 @@ def test_run_file_layout_and_restart(tmp_path, capsys):
         probes, dt, steps = run.probes, run.dt, run.last_step
         height = run.config.scene.fluid[0].max[1]
     # every step recorded (probe_dt below dt), each at its own time
-    assert probes["names"] == ["inside"] and probes["every"] == 1
+    assert probes["names"] == ["inside", "inside_fluid"] and probes["every"] == 1
+    assert probes["kinds"] == ["mean", "shepard"]
     np.testing.assert_array_equal(probes["step"], np.arange(1, steps + 1))
     np.testing.assert_allclose(probes["t"], probes["step"] * dt, rtol=1e-12)
-    assert probes["pressure"].shape == (steps, 1)
-    # still water at first: close to rho g (H - z) at the sensor
+    assert probes["pressure"].shape == (steps, 2)
+    # still water at first: close to rho g (H - z) at the sensors
     still = 1000.0 * 9.81 * (height - 0.02)
-    assert probes["pressure"][:10, 0].mean() == pytest.approx(still, rel=0.25)
+    for k in range(2):
+        assert probes["pressure"][:10, k].mean() == pytest.approx(still, rel=0.25)
 
     # run half, restart from the file, and land where the whole run did
     assert (
@@ -111,7 +114,10 @@ def test_run_file_layout_and_restart(tmp_path, capsys):
     info = capsys.readouterr().out
     assert "case dam_break_2d" in info and "scheme paper" in info
     assert "frames: 5, t = 0 to 0.04 s" in info
-    assert f"probes: {steps} samples of 1 step(s)" in info and "inside" in info
+    assert (
+        f"probes: {steps} samples of 1 step(s)" in info
+        and "inside_fluid (shepard)" in info
+    )
 
 
 def test_restart_target(tmp_path):

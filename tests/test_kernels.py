@@ -223,3 +223,65 @@ def test_predictor_and_gradient_passes_store_nothing_per_pair():
     assert pt.x.dtype == jnp.float32
     assert _stored_pair_arrays(predictor, (p, pt.x, v, nbr.idx, pt.tag), pairs) == []
     assert _stored_pair_arrays(gradient, args + (pt.x[:, 0] * 1e3,), pairs) == []
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_corrected_gradient_does_not_see_the_pressure_level_on_a_disordered_cloud(dim):
+    """On a shaken lattice (2)'s P_i + P_j term errs in proportion to the
+    pressure level P_i / l0; the corrected gradient's error, (P_i - P_hat_i)
+    times the imbalance, is of the size of the gradient itself and does not
+    change when a constant is added to P (the held deck's buoyancy error,
+    docs/loads.md). On the perfect lattice the two are exact and agree."""
+    l0, re = 0.01, 0.021
+    n = 11 if dim == 2 else 9
+    rng = np.random.default_rng(7)
+    perfect = lattice(dim, n, l0)
+    centre = np.argmin(np.sum((perfect - perfect.mean(0)) ** 2, axis=1))
+    bulk = np.all(np.abs(perfect - perfect[centre]) <= 2 * l0 + 1e-12, axis=1)
+    a = np.arange(1, dim + 1) * 100.0
+    ref = kernels.lattice_reference(dim, l0, re)
+    tag = jnp.zeros(len(perfect), jnp.int8) + Tag.FLUID
+
+    def errors(x, level):
+        idx, xj = brute_idx(x, re), jnp.asarray(x)
+        p = jnp.asarray(x @ a + level)
+        grad = kernels.pressure_gradient(xj, idx, tag, p, re, ref, l0, corrected=True)
+        paper = kernels.pressure_gradient(xj, idx, tag, p, re, ref, l0)
+        return (np.asarray(g)[bulk] - a for g in (grad, paper))
+
+    corrected, paper = errors(perfect, 5e3)
+    np.testing.assert_allclose(corrected, 0.0, atol=1e-8 * a.max())
+    np.testing.assert_allclose(paper, 0.0, atol=1e-8 * a.max())
+    shaken = perfect + 0.1 * l0 * rng.uniform(-1, 1, perfect.shape)
+    low, paper_low = errors(shaken, 5e3)
+    high, paper_high = errors(shaken, 5e4)
+    np.testing.assert_allclose(high, low, atol=1e-7 * a.max())
+    size = np.linalg.norm(a)
+    assert np.sqrt(np.mean(np.sum(low**2, axis=1))) < size
+    assert np.sqrt(np.mean(np.sum(paper_high**2, axis=1))) > 10 * size
+    assert np.sqrt(np.mean(np.sum(paper_high**2, axis=1))) > 5 * np.sqrt(
+        np.mean(np.sum(paper_low**2, axis=1))
+    )
+
+
+def test_corrected_gradient_pushes_pairs_apart_and_falls_back_where_neighbours_are_few():
+    """P_j - P_hat_i >= 0 on every pair, so in a uniform P the corrected
+    gradient is 0 (not (2)'s P_i-sized push), and a pair alone on a line
+    (det C = 0) takes the uncorrected sum instead of a division by 0."""
+    l0, re = 0.01, 0.021
+    ref = kernels.lattice_reference(2, l0, re)
+    x = jnp.asarray([[0.0, 0.0], [l0, 0.0]])
+    tag = jnp.zeros(2, jnp.int8) + Tag.FLUID
+    idx = jnp.asarray([[1], [0]])
+    flat = kernels.pressure_gradient(
+        x, idx, tag, jnp.asarray([500.0, 500.0]), re, ref, l0, corrected=True
+    )
+    np.testing.assert_allclose(np.asarray(flat), 0.0, atol=1e-12)
+    p = jnp.asarray([100.0, 300.0])
+    got = np.asarray(
+        kernels.pressure_gradient(x, idx, tag, p, re, ref, l0, corrected=True)
+    )
+    w = kernels.weight_gradient(l0, re)
+    plain = 2 / ref.n0_grad * 200.0 * w / l0  # (P_j - P_hat_i) / r w, along +x at 0
+    np.testing.assert_allclose(got, [[plain, 0.0], [0.0, 0.0]], rtol=1e-12)
+    assert np.all(np.isfinite(got))

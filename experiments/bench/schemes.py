@@ -1,5 +1,6 @@
-"""The stabilised step's cost beside the paper scheme's: one E-MPS step of
-each, in turns in one process (this machine drifts by 30 % within an hour).
+"""The stabilised step's and the corrected gradient's cost beside the paper
+scheme's: one E-MPS step of each, in turns in one process (this machine
+drifts by 30 % within an hour).
 
 The dam breaks of ``profile.py`` at rest, float32; each scheme's step in a
 ``lax.scan`` of 10 with the in-step list check, best of 3 per round.
@@ -27,17 +28,20 @@ from emps_jax import config, fluid  # noqa: E402
 from emps_jax.rollout import Simulation  # noqa: E402
 
 HERE = Path(__file__).parent
-SCHEMES = ("paper", "stabilised")
+# each row's settings beside the paper scheme's
+SCHEMES = {
+    "paper": [],
+    "stabilised": ["numerics.scheme=stabilised"],
+    "paper, corrected gradient": ["numerics.gradient=corrected"],
+}
 
 
 def scan_of(case_name: str, scheme: str):
-    """(jitted scan of 10 steps, args, 10, particles) of one scheme."""
+    """(jitted scan of 10 steps, args, 10, particles) of one row of SCHEMES."""
     case, res, tank, extra = CASES[case_name]
     sets = [f"numerics.l0={A / res}", "numerics.dtype=float32", f"scene.tank={tank}"]
     sets += [extra] if extra else []
-    sim = Simulation.from_config(
-        config.load(case, sets + [f"numerics.scheme={scheme}"])
-    )
+    sim = Simulation.from_config(config.load(case, sets + SCHEMES[scheme]))
     nbr = sim.neighbours.allocate(sim.state.particles.x)
     step = fluid.make_step(sim.static, sim.neighbours)
 

@@ -14,8 +14,10 @@ failing one until then).
 
     python experiments/loads/bridge_convergence.py [--l0 8 6 4 3] [--dtypes float64 float32]
         [--schemes paper stabilised] [--fresh]
+        [--set KEY=VALUE ... --tag NAME]   # a variant, e.g. numerics.gradient='corrected'
 
-Appends to results/bridge_convergence.json; ``plot.py``
+Appends to results/bridge_convergence.json, variants to
+bridge_convergence_variants.json; ``plot.py``
 writes the table and the chart.
 """
 
@@ -105,6 +107,7 @@ def one(l0_mm: float, dtype: str, scheme: str, sets: tuple = ()) -> dict:
         "l0_mm": l0_mm,
         "dtype": dtype,
         "scheme": scheme,
+        "sets": list(sets),
         "particles": sim.n_particles,
         "steps": stats["steps"],
         "dt": sim.dt,
@@ -124,15 +127,26 @@ def main() -> None:
     ap.add_argument("--l0", type=float, nargs="+", default=[8, 6, 4, 3])
     ap.add_argument("--dtypes", nargs="+", default=["float64", "float32"])
     ap.add_argument("--schemes", nargs="+", default=["paper", "stabilised"])
+    ap.add_argument("--set", dest="sets", nargs="*", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--tag", default="", help="the variant's name (with --set)")
     ap.add_argument("--fresh", action="store_true")
     args = ap.parse_args()
+    if args.sets and not args.tag:
+        ap.error("--set needs a --tag naming the variant")
+    suffix = f"|{args.tag}" if args.tag else ""
     jobs = {
-        f"{l0:g}|{dtype}|{scheme}": {"l0_mm": l0, "dtype": dtype, "scheme": scheme}
+        f"{l0:g}|{dtype}|{scheme}{suffix}": {
+            "l0_mm": l0,
+            "dtype": dtype,
+            "scheme": scheme,
+            "sets": tuple(args.sets),
+        }
         for l0 in args.l0
         for scheme in args.schemes
         for dtype in args.dtypes
     }
-    store.run_all(OUT / "bridge_convergence.json", jobs, one, args.fresh)
+    name = "bridge_convergence_variants.json" if args.tag else "bridge_convergence.json"
+    store.run_all(OUT / name, jobs, one, args.fresh)
 
 
 if __name__ == "__main__":

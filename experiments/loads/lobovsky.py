@@ -4,7 +4,10 @@ scheme side by side, the pressure recorded at every step by a probe.
 The 2D dam break of ``lobovsky_2d`` (H = 0.3 m) at H/l0 = 20, 40, 80 (and
 160 with ``--res 160``), float64. Sensor 1 is a probe (``[[output.probes]]``)
 at (1.61, 0.003) m of radius 1.5 l0: the mean pressure of the fluid and wall
-particles in reach, at every step. Against the experiment's mean curve
+particles in reach, at every step; beside it a fluid-only probe at the same
+point (kind "shepard", radius 2 l0: the fluid particles' pressure weighted
+and normalised, as SPH codes sample a wall), scored the same way under
+"fluid_probe". Against the experiment's mean curve
 (``data/lobovsky_2014_H300_sensor1.csv``), over tau = t sqrt(g/H) in
 [3, 6.6] (after the impact, the quasi-static load a designer uses):
 
@@ -69,7 +72,11 @@ def measure(t, p, cfg) -> dict:
 
 
 def one(res: int, scheme: str, dtype: str, sets: tuple = (), tag: str = "") -> dict:
-    probe = f"output.probes=[{{point = [{SENSOR[0]}, {SENSOR[1]}], name = 'sensor1'}}]"
+    point = f"point = [{SENSOR[0]}, {SENSOR[1]}]"
+    probe = (
+        f"output.probes=[{{{point}, name = 'sensor1'}}, "
+        f"{{{point}, name = 'sensor1_fluid', kind = 'shepard'}}]"
+    )
     cfg, sim, stats, wall, rec = store.probed_run(
         "lobovsky_2d", scheme, dtype, [f"numerics.l0={H / res}", probe, *sets]
     )
@@ -89,6 +96,7 @@ def one(res: int, scheme: str, dtype: str, sets: tuple = (), tag: str = "") -> d
         "wall_s": round(wall, 1),
         "particle_steps_per_s": round(stats["particle_steps_per_s"]),
         **measure(t, p, cfg),
+        "fluid_probe": measure(t, rec["pressure"][:, 1], cfg),
         "tau": (t[::keep] * np.sqrt(cfg.physics.g / H)).round(5).tolist(),
         "p_star": star[::keep].round(4).tolist(),
         "p_star_5ms": running(star, t, 0.005)[::keep].round(4).tolist(),

@@ -40,6 +40,13 @@ def noise_spectrum(r: dict) -> tuple[float, float]:
     return float(freq[np.argmax(power)]), float(power[band].sum() / power.sum())
 
 
+def fluid_probe(r: dict) -> str:
+    """The fluid-only probe's RMS, bias and noise of a run ("" for runs
+    recorded before it)."""
+    f = r.get("fluid_probe")
+    return f"{f['rms']:.3f}, {f['bias']:+.3f}, {f['noise']:.3f}" if f else ""
+
+
 def lobovsky() -> None:
     path = OUT / "lobovsky.json"
     if not path.exists():
@@ -59,8 +66,8 @@ def lobovsky() -> None:
         "",
         "| H/l0 | scheme | variant | dtype | particles | RMS | bias | noise (5 ms mean) "
         "| noise (per step) | noise peak Hz | noise in 20-120 Hz | peak (5 ms) "
-        "| peak (1 ms) | impact tau | wall s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| peak (1 ms) | impact tau | fluid-only probe: RMS, bias, noise | wall s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in every:
         variant = ", ".join(r.get("sets", [])) or "default"
@@ -75,7 +82,8 @@ def lobovsky() -> None:
             f"| {r['rms']:.3f} "
             f"| {r['bias']:+.3f} | {r['noise']:.3f} | {r['noise_raw']:.3f} "
             f"| {noise_spectrum(r)[0]:.0f} | {noise_spectrum(r)[1]:.0%} | {r['peak']:.2f} "
-            f"| {r['peak_1ms']:.2f} | {r['impact_tau']:.3f} | {r['wall_s']:.0f} |"
+            f"| {r['peak_1ms']:.2f} | {r['impact_tau']:.3f} | {fluid_probe(r)} "
+            f"| {r['wall_s']:.0f} |"
         )
     (OUT / "lobovsky.md").write_text("\n".join(lines) + "\n")
     data = analysis.load_dataset("lobovsky_2014_H300_sensor1.csv")
