@@ -20,11 +20,15 @@ MARTIN_MOYCE_CSV = "martin_moyce_1952_surge_front.csv"
 
 
 def front_history(
-    a_over_l0: int, dtype: str, t_end: float = 0.2, save_dt: float = 0.0025
+    a_over_l0: int,
+    dtype: str,
+    t_end: float = 0.2,
+    save_dt: float = 0.0025,
+    overrides=(),
 ):
-    """Run the 2D dam break (``dam_break_2d``) at a / l0 and return
-    (T, Z, stats, sim): T = t sqrt(2 g / a) and Z = x_front / a per frame,
-    the run's statistics and the ``Simulation``."""
+    """Run the 2D dam break (``dam_break_2d``) at a / l0 (and ``overrides``)
+    and return (T, Z, stats, sim): T = t sqrt(2 g / a) and Z = x_front / a
+    per frame, the run's statistics and the ``Simulation``."""
     a = MARTIN_MOYCE_A
     l0 = a / a_over_l0
     cfg = config.load(
@@ -35,6 +39,7 @@ def front_history(
             f"time.t_end={t_end}",
             f"time.save_dt={save_dt}",
             "time.frames_per_chunk=10",
+            *overrides,
         ],
     )
     sim = Simulation.from_config(cfg)

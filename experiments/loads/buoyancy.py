@@ -54,11 +54,13 @@ def table(done: dict) -> str:
         "Held deck, fully submerged: mean vertical fluid force over 0.5 s at every "
         "step against rho g V, in % (float64; `python experiments/loads/buoyancy.py`).",
         "",
-        "| l0, mm | deck particles | " + " | ".join(variants) + " |",
+        "| l0, mm | deck particles (one-layer slab) | " + " | ".join(variants) + " |",
         "|---|---|" + "---|" * len(variants),
     ]
     for size in sizes:
-        any_row = next(r for (s, _), r in cell.items() if s == size)
+        any_row = next(
+            r for (s, v), r in cell.items() if s == size and v != "thick slab"
+        )
         deck = round(any_row["archimedes"] / (1000 * 9.81 * (size / 1000) ** 2))
         values = [
             f"{100 * cell[size, v]['error']:+.1f}"
