@@ -324,11 +324,13 @@ def gradient_term(pairs: Pairs, p_sum: Array, re: float) -> Array:
     return scaled(coef, pairs.dx)
 
 
-def neighbourhood_minimum(x, idx, tag, p, rows: int, safe_r: float) -> Array:
-    """P_hat_i = min(P_i, P_j over the ``pushes`` neighbours) of the first
-    ``rows`` rows (Koshizuka & Oka 1996): (rows,) Pa."""
+def neighbourhood_minimum(x, idx, tag, p, re: float, rows: int, safe_r: float) -> Array:
+    """P_hat_i = min(P_i, P_j over the ``pushes`` neighbours closer than re)
+    of the first ``rows`` rows (Koshizuka & Oka 1996): (rows,) Pa. (The
+    list reaches re + skin; without the radius P_hat would hang on the
+    skin and on when the list was built.)"""
     pairs = pairs_of(x, idx[:rows], tag, safe_r)
-    mask = pairs.valid & pushes(pairs.tag_j)
+    mask = pairs.valid & pushes(pairs.tag_j) & (pairs.r2 < re * re)
     least = jnp.min(jnp.where(mask, p[pairs.j], jnp.inf), axis=1)
     return jnp.minimum(p[:rows], least)
 
@@ -348,8 +350,9 @@ def corrected_gradient_terms(pairs: Pairs, dp: Array, re: float) -> dict:
     return {"dp": scaled(coef * dp, pairs.dx), "m": m}
 
 
-# det C below which a particle's neighbours span too little of the space
-# for the corrective matrix (splash, a pair on a line): (2)'s scale alone
+# det C at or below which a particle's neighbours span too little of the
+# space for the corrective matrix (splash, a pair on a line): the
+# uncorrected P_j - P_hat_i sum instead
 CORRECTION_FLOOR = 0.2
 
 
@@ -360,7 +363,7 @@ def corrected_gradient(dp_sum: Array, m_sum: tuple, dim: int, ref: Reference):
     (2011). C = I on a full lattice; the P_hat_i term is what (2)'s P_i
     term is, but of size (P_i - P_hat_i) ~ |grad P| l0 instead of P_i (which
     made a held deck's buoyancy err by 10-50 %, docs/loads.md).
-    Where det C < ``CORRECTION_FLOOR``, C = I.
+    Where det C <= ``CORRECTION_FLOOR``, C = I.
     dp_sum (R, d), m_sum: the "m" sums of ``corrected_gradient_terms``, each
     (R,). Returns (R, d) Pa/m."""
     scale = gradient_scale(dim, ref)
@@ -467,7 +470,7 @@ def _corrected_pressure_gradient(x, idx, tag, p, re, ref, safe_r, rows: int):
     corrective matrix) of the first ``rows`` rows of idx: a pass for P_hat
     and one for the sums. p: (N,) Pa. Returns (rows, d), Pa/m."""
     dim = x.shape[1]
-    p_hat = neighbourhood_minimum(x, idx, tag, p, rows, safe_r)
+    p_hat = neighbourhood_minimum(x, idx, tag, p, re, rows, safe_r)
     fields = {"p": p, "p_hat": jnp.concatenate([p_hat, p[rows:]])}
 
     def term(pairs, own, nb):

@@ -91,7 +91,8 @@ def sensor_pressures(x, tag, p, points, radii, shepard=None):
     flat = jnp.where(wet[None, :] & (q2 < 1.0), 1.0, 0.0)
     weight = jnp.where(shepard[:, None], smooth, flat)
     total_weight = jnp.sum(weight, axis=1)
-    total = jnp.sum(weight * p[None, :], axis=1)
+    # masked, not multiplied: 0 * inf would spoil every sensor
+    total = jnp.sum(jnp.where(weight > 0, weight * p[None, :], 0.0), axis=1)
     safe = jnp.where(total_weight > 0, total_weight, 1.0)
     return jnp.where(total_weight > 0, total / safe, 0.0)
 

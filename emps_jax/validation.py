@@ -290,8 +290,8 @@ def submerged_deck_settings(l0: float) -> list[str]:
 
 def submerged_deck(l0: float, overrides=()) -> dict:
     """The bridge section's deck (``bridge_section_2d``) held, fully
-    submerged in still water 0.2 m deep (soffit 0.08 m, deck top 0.04 m
-    under the surface), in a tank 0.4 m long: the fluid's mean vertical
+    submerged in still water 0.2 m deep (soffit 0.08 m, deck top 0.12 m,
+    0.08 m under the surface), in a tank 0.4 m long: the fluid's mean vertical
     force over t = 0.1-0.6 s, at every step, after a damped settling of
     0.3 s before t = 0, against Archimedes' rho g V with V = (deck
     particles) l0^2. The self-weight, also in F of (13), is taken out.

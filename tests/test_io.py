@@ -274,3 +274,31 @@ def test_probe_kind_is_checked_by_name():
         config.load(
             "lobovsky_2d", ["output.probes=[{point = [1.61, 0.003], kind = 'kernel'}]"]
         )
+
+
+def test_probe_defaults_and_a_file_without_kinds(tmp_path):
+    """Radius 0 means 1.5 l0 for a mean sensor and 2 l0 for a Shepard one;
+    a run file written before probes had a kind reads as mean sensors."""
+    from emps_jax.probes import ProbeSet
+
+    cfg = config.load(
+        "dam_break_2d",
+        [
+            "output.probes=[{point = [0.02, 0.02]}, "
+            "{point = [0.02, 0.02], kind = 'shepard'}, "
+            "{point = [0.02, 0.02], kind = 'shepard', radius = 0.03}]"
+        ],
+    )
+    ps = ProbeSet.of(cfg, 1e-4)
+    l0 = cfg.numerics.l0
+    np.testing.assert_allclose(ps.radii, [1.5 * l0, 2 * l0, 0.03])
+    assert ps.shepard.tolist() == [False, True, True]
+    with h5py.File(tmp_path / "old.h5", "w") as f:
+        g = f.create_group("probes")
+        g.attrs.update(
+            names=["a", "b"], points=np.zeros((2, 2)), radii=[0.01, 0.01], every=1
+        )
+        g.create_dataset("t", data=np.zeros(3))
+        g.create_dataset("step", data=np.arange(3))
+        g.create_dataset("pressure", data=np.zeros((3, 2)))
+        assert io._read_probes(f)["kinds"] == ["mean", "mean"]

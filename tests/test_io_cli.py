@@ -76,6 +76,8 @@ def test_run_file_layout_and_restart(tmp_path, capsys):
     still = 1000.0 * 9.81 * (height - 0.02)
     for k in range(2):
         assert probes["pressure"][:10, k].mean() == pytest.approx(still, rel=0.25)
+    # the two kinds weigh the particles differently: not the same reading
+    assert not np.allclose(probes["pressure"][:, 0], probes["pressure"][:, 1])
 
     # run half, restart from the file, and land where the whole run did
     assert (

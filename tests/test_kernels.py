@@ -1,5 +1,6 @@
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -285,3 +286,42 @@ def test_corrected_gradient_pushes_pairs_apart_and_falls_back_where_neighbours_a
     plain = 2 / ref.n0_grad * 200.0 * w / l0  # (P_j - P_hat_i) / r w, along +x at 0
     np.testing.assert_allclose(got, [[plain, 0.0], [0.0, 0.0]], rtol=1e-12)
     assert np.all(np.isfinite(got))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_corrected_gradient_solves_the_corrective_matrix(dim):
+    """C^-1 g by the adjugate equals a linear solve for random symmetric
+    positive-definite C (off-diagonal entries included); at det C on either
+    side of the floor it switches between C^-1 g and g, and its derivative
+    stays finite where det C = 0."""
+    rng = np.random.default_rng(3)
+    ref = kernels.lattice_reference(dim, 0.01, 0.021)
+    scale = float(kernels.gradient_scale(dim, ref))
+    upper = [(a, b) for a in range(dim) for b in range(a, dim)]
+    mats, gs = [], []
+    for _ in range(20):
+        a = rng.normal(size=(dim, dim))
+        mats.append(a @ a.T + 0.5 * np.eye(dim))
+        gs.append(rng.normal(size=dim))
+    for det_target in (
+        kernels.CORRECTION_FLOOR * 1.01,
+        kernels.CORRECTION_FLOOR * 0.99,
+    ):
+        mats.append(np.diag([det_target] + [1.0] * (dim - 1)))
+        gs.append(rng.normal(size=dim))
+    mats, gs = np.array(mats), np.array(gs)
+    m_sum = tuple(jnp.asarray(mats[:, a, b] / scale) for a, b in upper)
+    got = np.asarray(
+        kernels.corrected_gradient(jnp.asarray(gs / scale), m_sum, dim, ref)
+    )
+    want = np.linalg.solve(mats, gs[..., None])[..., 0]
+    want[-1] = gs[-1]  # below the floor: g itself
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+
+    def total(entry):  # a singular C (a pair on a line): det = 0
+        m = [jnp.asarray([entry if k == 0 else 0.0]) for k in range(len(upper))]
+        return jnp.sum(
+            kernels.corrected_gradient(jnp.ones((1, dim)), tuple(m), dim, ref)
+        )
+
+    assert np.isfinite(float(jax.grad(total)(1.0)))
