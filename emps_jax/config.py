@@ -81,9 +81,9 @@ class Numerics:
     scheme: str = "paper"  # paper | stabilised
     # the pressure gradient: paper, (2) with P_i + P_j; corrected, P_j minus
     # the neighbourhood's least P (Koshizuka & Oka 1996) with the corrective
-    # matrix of Khayyer & Gotoh (2011), blind to the pressure level: a held
-    # deck's buoyancy right, a still tank less still (docs/loads.md); paper
-    # scheme only
+    # matrix of Khayyer & Gotoh (2011), blind to the pressure level; a held
+    # deck's buoyancy no better, a still tank less still (docs/loads.md);
+    # paper scheme only
     gradient: str = "paper"  # paper | corrected
     # delta of the density diffusion (Fourtakas et al. 2019, hydrostatic part
     # removed; DualSPHysics' 0.1); stabilised only, 0: off

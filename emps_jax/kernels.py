@@ -361,8 +361,8 @@ def corrected_gradient(dp_sum: Array, m_sum: tuple, dim: int, ref: Reference):
     C_i = d/n0_grad sum_j (x_j - x_i)(x_j - x_i)^T / r^2 w_grad: Koshizuka
     & Oka (1996)'s gradient with the corrective matrix of Khayyer & Gotoh
     (2011). C = I on a full lattice; the P_hat_i term is what (2)'s P_i
-    term is, but of size (P_i - P_hat_i) ~ |grad P| l0 instead of P_i (which
-    made a held deck's buoyancy err by 10-50 %, docs/loads.md).
+    term is, but of size (P_i - P_hat_i) ~ |grad P| l0 instead of P_i (a
+    held deck's buoyancy errs by +4 to +44 % with (2), docs/loads.md).
     Where det C <= ``CORRECTION_FLOOR``, C = I.
     dp_sum (R, d), m_sum: the "m" sums of ``corrected_gradient_terms``, each
     (R,). Returns (R, d) Pa/m."""
