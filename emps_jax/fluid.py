@@ -56,6 +56,7 @@ def make_step(
     neighbours: Neighbours,
     update_list: bool = True,
     detach_list: bool = False,
+    partition=None,
 ):
     """The jittable E-MPS step; see the module docstring.
 
@@ -65,8 +66,15 @@ def make_step(
     the last build raises ``Error.STALE_LIST``. ``detach_list``: the list
     is checked and rebuilt from ``lax.stop_gradient`` positions, so reverse
     mode carries no tangent for its reference positions (design studies).
-    """
 
+    ``partition``: None on one device; inside ``shard_map`` (``sharded.py``)
+    an object whose ``combine_bodies(a)`` turns each device's (M, ...) body
+    rows into their owners' values on every device (the body rows are then
+    the same everywhere before (13)-(15)), ``checked_tags(tag)`` marks the
+    rows whose results are not kept (the halo) INACTIVE for the error
+    checks and the count of dropped spray, ``total(n)`` sums a count and
+    ``any_error(flags)`` ORs the flags over the devices.
+    """
     def step(params: Params, state: State, nbr: NeighborList):
         pt = state.particles
         # 1-2. collision guard and predictor at r^k, (1) (3)
@@ -87,15 +95,23 @@ def make_step(
         x_new, v_new = correct(static, params, x_star, v_star, n, grad_p, pt.tag)
         if static.shifting:
             x_new = shifted(static, params, x_new, v_new, sums["shift"], pt.tag)
+        combine = None
+        if partition is not None:  # each body row from the slab that owns it
+            combine = partition.combine_bodies
+            x_new, v_new, n, p = (
+                _combined(a, static.body_rows, combine) for a in (x_new, v_new, n, p)
+            )
         # 5. rigid bodies: loads (13)(14), bearings (16), motion (11)(12)(15)
         bodies, held, force, torque, x_new, v_new = move_bodies(
             static, params, state, x_new, v_new
         )
-        surface = surface_pressure_force(static, x_star, p, nbr.idx, pt.tag)
+        surface = surface_pressure_force(static, x_star, p, nbr.idx, pt.tag, combine)
         new = pt.replace(x=x_new, v=v_new, p=p, n=n)
         if static.continuity:
             new = new.replace(diffused=pt.diffused + sums["diffused"])
-        checked = _checked(static, params, state, new, update_list, neighbours, nbr)
+        checked = _checked(
+            static, params, state, new, update_list, neighbours, nbr, partition
+        )
         return state.replace(
             **checked,
             step=state.step + 1,
@@ -110,18 +126,38 @@ def make_step(
     return step
 
 
+def _combined(a, rows, combine):
+    """a with its body ``rows`` replaced by ``combine(a[rows])``."""
+    return a.at[rows].set(combine(a[rows]))
+
+
 def _checked(
-    static, params, state: State, new: Particles, update_list, neighbours, nbr
+    static,
+    params,
+    state: State,
+    new: Particles,
+    update_list,
+    neighbours,
+    nbr,
+    partition=None,
 ):
     """The end of a step: escaped spray dropped (``numerics.on_escape``),
     the error flags raised and the first step that raised one; returns the
     State fields particles, dropped, error and error_step."""
-    dropped = state.dropped
+    dropped, kept, total = state.dropped, None, None
+    if partition is not None:  # the rows whose results are kept
+        kept = partition.checked_tags(new.tag) != Tag.INACTIVE
+        total = partition.total
     if static.drop_escaped:  # spray that left the domain leaves the run
-        new, dropped = drop_escaped(new, params, dropped)
-    error = detect_errors(new, params)
+        new, dropped = drop_escaped(new, params, dropped, kept, total)
+    seen = new
+    if partition is not None:
+        seen = new.replace(tag=partition.checked_tags(new.tag))
+    error = detect_errors(seen, params)
     if not update_list:
-        error = error | stale_list(neighbours, new, nbr)
+        error = error | stale_list(neighbours, seen, nbr)
+    if partition is not None:
+        error = partition.any_error(error)
     first = (state.error_step < 0) & (error != 0)
     return {
         "particles": new,
@@ -382,7 +418,7 @@ def move_bodies(static: Static, params: Params, state: State, x_new, v_new):
     return bodies, held, force, torque, x_new, v_new
 
 
-def surface_pressure_force(static: Static, x, p, idx, tag):
+def surface_pressure_force(static: Static, x, p, idx, tag, combine=None):
     """The fluid pressure integrated over each body's wetted surface, (B, 3)
     N (N/m in 2D): sum over body particles i and fluid neighbours j of
     P_j w(r_ij) (x_i - x_j) / r_ij, times l0^(d-1) / S, where S
@@ -391,7 +427,8 @@ def surface_pressure_force(static: Static, x, p, idx, tag):
     exchange of (13): it reads the fluid's pressures, not the body
     particles' velocity change, and it holds for one-layer plates (each
     side's fluid pushes on it). x, p: (N, d), (N,) at r*. It runs over the
-    body rows only: 0.3-0.8 % of a bridge-section step (81 of 17 955 rows)."""
+    body rows only: 0.3-0.8 % of a bridge-section step (81 of 17 955 rows).
+    combine: as ``make_step``'s ``partition.combine_bodies`` (across slabs)."""
     rows, dim = static.body_rows, static.dim
     if static.n_bodies == 0 or len(rows) == 0:
         return jnp.zeros((static.n_bodies, 3), x.dtype)
@@ -399,9 +436,10 @@ def surface_pressure_force(static: Static, x, p, idx, tag):
     wet = pairs.valid & (pairs.tag_j == Tag.FLUID)
     coef = jnp.where(wet, p[pairs.j] * kernels.weight(pairs.r, static.re_density), 0.0)
     push = [-jnp.sum(coef * d / pairs.r, axis=1) for d in pairs.dx]  # (M,) each
-    per_body = jax.ops.segment_sum(
-        jnp.stack(push, axis=1), static.body_of, static.n_bodies
-    )
+    push = jnp.stack(push, axis=1)
+    if combine is not None:
+        push = combine(push)
+    per_body = jax.ops.segment_sum(push, static.body_of, static.n_bodies)
     area = static.l0 ** (dim - 1) / kernels.surface_sum(
         dim, static.l0, static.re_density
     )
@@ -459,16 +497,19 @@ def outside_domain(x, params: Params):
     return jnp.any((x < params.domain_lo) | (x > params.domain_hi), axis=1)
 
 
-def drop_escaped(pt: Particles, params: Params, dropped):
+def drop_escaped(pt: Particles, params: Params, dropped, kept=None, total=None):
     """Make the fluid particles outside the domain inactive: tag INACTIVE,
     at rest, P = n = 0, parked at the nearest point of the domain box (so the
     neighbour search keeps its grid); they take part in no sum from then on.
     If that would take the count past ``params.max_dropped``, none is
     dropped and ``detect_errors`` stops the run with the escape message.
-    Bodies, walls and dummies are never dropped. Returns (particles, count)."""
+    Bodies, walls and dummies are never dropped. Across slabs only the
+    ``kept`` rows (N,) bool count, ``total`` summing the count over the
+    devices. Returns (particles, count)."""
     lo, hi = params.domain_lo, params.domain_hi
     out = (pt.tag == Tag.FLUID) & outside_domain(pt.x, params)
-    count = dropped + jnp.sum(out, dtype=jnp.int32)
+    new = jnp.sum(out if kept is None else out & kept, dtype=jnp.int32)
+    count = dropped + (new if total is None else total(new))
     out = out & (count <= params.max_dropped)
     gone = out[:, None]
     new = pt.replace(

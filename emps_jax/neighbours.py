@@ -268,6 +268,22 @@ class Neighbours:
         strip = int(math.ceil(longest * self.capacity_multiplier)) + extra_capacity
         most = int(self._count_jit(x, strip)[0])
         width = int(math.ceil(most * self.capacity_multiplier)) + extra_capacity
+        return self._listed(x, width, strip)
+
+    def allocate_shared(self, xs, extra_capacity: int = 0) -> list[NeighborList]:
+        """Lists of one shape for several particle sets xs (each (N, d), one
+        N): sized as ``allocate`` sizes each, to the largest of them, so
+        that they stack (the slabs of ``sharded.py``). Strip builder only."""
+        if self.builder != "strips":
+            raise ValueError("allocate_shared needs the 'strips' builder")
+        xs = [self._local(jnp.asarray(x)) for x in xs]
+        longest = max(max(int(self._longest(x)) for x in xs), 1)
+        strip = int(math.ceil(longest * self.capacity_multiplier)) + extra_capacity
+        most = max(int(self._count_jit(x, strip)[0]) for x in xs)
+        width = int(math.ceil(most * self.capacity_multiplier)) + extra_capacity
+        return [self._listed(x, width, strip) for x in xs]
+
+    def _listed(self, x, width: int, strip: int) -> NeighborList:
         idx, code, _, _ = self._build_jit(x, width, strip)
         return partition.NeighborList(
             idx=idx,

@@ -1,0 +1,86 @@
+"""One run over 2 and 4 slabs (``sharded.py``) against one device.
+
+The checks run in a process of their own with four forced host devices
+(``tests/_sharded_checks.py``): 200 steps in float64 of a dam break, a
+floating box that a slab boundary cuts, and the bridge section.
+"""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from emps_jax import sharded
+
+HERE = Path(__file__).parent
+
+
+@pytest.fixture(scope="module")
+def checks(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sharded") / "checks.json"
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    done = subprocess.run(
+        [sys.executable, str(HERE / "_sharded_checks.py"), str(out)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=1200,
+    )
+    assert done.returncode == 0, done.stderr[-4000:]
+    return json.loads(out.read_text())
+
+
+@pytest.mark.parametrize("case", ["dam_break", "floating_box", "bridge"])
+@pytest.mark.parametrize("slabs", [2, 4])
+def test_slabs_equal_one_device_to_round_off(checks, case, slabs):
+    r = checks[f"{case}|{slabs}"]
+    assert r["error"] == 0 and r["steps"] == 200 and r["tags_equal"]
+    # round-off: the pair sums run in another order (l0 = 8-15 mm, u ~ 1 m/s)
+    assert r["dx"] < 1e-12, r["dx"]
+    assert r["dv"] < 1e-10, r["dv"]
+    if case != "dam_break":
+        assert r["body_dx"] < 1e-12 and r["body_dv"] < 1e-12
+        assert r["force_rel"] < 1e-9
+
+
+def test_particles_migrate_and_the_halo_is_exchanged(checks):
+    r = checks["dam_break|4"]
+    assert r["migrated"] > 0  # the collapsing column crosses the boundaries
+    assert all(n > 0 for n in r["halo_rows"])
+
+
+def test_too_small_buffers_are_reallocated_by_the_driver(checks):
+    # the 4-slab dam break started with a 24-row halo and a migration
+    # buffer of one particle
+    assert checks["dam_break|4"]["reallocations"] >= 1
+
+
+def test_floating_box_across_a_boundary_keeps_its_momentum(checks):
+    r = checks["floating_box|4"]
+    got, ref = np.asarray(r["body_momentum"]), np.asarray(r["body_momentum_ref"])
+    assert np.abs(ref).max() > 1e-4  # the box is moving
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
+
+
+def test_refusals_name_what_to_change(checks):
+    assert "narrower than the halo" in checks["narrow"]
+    assert "use fewer slabs" in checks["narrow"]
+    assert "xla_force_host_platform_device_count=8" in checks["devices"]
+
+
+def test_parking_places_are_a_list_reach_apart():
+    park = sharded.parking(50, [0.0, 0.0], [0.5, 0.3], 0.01)
+    assert park.shape == (50, 2) and np.all(park[:, 1] > 0.3 + 0.0099)
+    d = np.linalg.norm(park[:, None] - park[None], axis=-1) + np.eye(50)
+    assert d.min() >= 1.05 * 0.01 - 1e-12
+
+
+def test_owners_follow_the_bounds():
+    np.testing.assert_array_equal(
+        sharded.owners(np.array([-1.0, 0.1, 0.2, 0.35, 9.0]), (0.2, 0.3)),
+        [0, 0, 1, 2, 2],
+    )
