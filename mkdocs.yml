@@ -19,6 +19,7 @@ nav:
       - Bridges and bearings: bridges.md
       - Surfaces, pictures and ParaView: surfaces.md
       - Design studies: design.md
+      - One run on several devices: multi-device.md
   - Results:
       - Validation: validation.md
       - Loads: loads.md

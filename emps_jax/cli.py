@@ -26,6 +26,18 @@ def _configuration(args) -> config.Config:
 
 def _run(args) -> int:
     cfg = _configuration(args)
+    if args.slabs < 1:
+        raise ValueError(f"--slabs must be 1 or more, got {args.slabs}")
+    if args.slabs > 1:  # on a CPU, as many host devices as slabs
+        import os
+
+        flag = f"--xla_force_host_platform_device_count={args.slabs}"
+        if "xla_force_host_platform_device_count" not in os.environ.get(
+            "XLA_FLAGS", ""
+        ):
+            os.environ["XLA_FLAGS"] = (
+                f"{os.environ.get('XLA_FLAGS', '')} {flag}".strip()
+            )
     if args.restart:  # refused at once if it would overwrite another run
         path = commands.continued_file(args.restart, args.out)
     import jax
@@ -53,19 +65,25 @@ def _run(args) -> int:
             sim.probes,
         )
     out_dir = path.parent
+    engine = None
+    if args.slabs > 1:
+        from .sharded import Slabs
+
+        engine = Slabs(args.slabs)
     dim, l0, c = sim.static.dim, sim.static.l0, sim.timing.c
     counts = ", ".join(f"{v} {k}" for k, v in sim.particles.counts.items())
     print(
         f"emps: {cfg.name}: {sim.n_particles} particles ({counts}), {dim}D, l0 = {l0:g} m, "
         f"dt = {sim.dt:.3g} s (c dt/l0 = {c * sim.dt / l0:.2f}), c = {c:.3g} m/s, "
         f"{sim.n_frames - sim.frame_index} frames of {sim.save_every} steps, {cfg.numerics.dtype}, "
-        f"{jax.default_backend()}"
+        f"{jax.default_backend()}" + (f", {args.slabs} slabs" if args.slabs > 1 else "")
     )
     try:
         stats = sim.run(
             on_frames=writer.write,
             progress=not args.quiet,
             on_probes=writer.write_probes,
+            engine=engine,
         )
     except SimulationError as e:
         writer.close()
@@ -142,6 +160,13 @@ def main(argv: list[str] | None = None) -> int:
         help="continue a run from its last frame (appended to RUN.h5 unless --out)",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument(
+        "--slabs",
+        type=int,
+        default=1,
+        help="run across this many devices, the domain cut into slabs along x "
+        "(on a CPU, as many host devices are made)",
+    )
     sub.add_parser("cases", help="list the built-in cases")
     commands.add_parsers(sub)
     args = parser.parse_args(argv)

@@ -75,6 +75,7 @@ def make_step(
     checks and the count of dropped spray, ``total(n)`` sums a count and
     ``any_error(flags)`` ORs the flags over the devices.
     """
+
     def step(params: Params, state: State, nbr: NeighborList):
         pt = state.particles
         # 1-2. collision guard and predictor at r^k, (1) (3)

@@ -329,6 +329,15 @@ def builder_for(choice: str, n_particles: int) -> str:
     return "strips" if n_particles >= AUTO_STRIPS_FROM else "jax-md"
 
 
+def with_overflow(nbr: NeighborList, flag) -> NeighborList:
+    """nbr with its overflow bit raised where ``flag`` (a traced bool) is
+    true: another buffer sized with the list ran out of room (the slabs of
+    ``sharded.py``), so that ``rollout.drive`` reallocates."""
+    bit = jnp.where(flag, int(_PEC.NEIGHBOR_LIST_OVERFLOW), 0)
+    code = nbr.error.code | bit.astype(nbr.error.code.dtype)
+    return nbr.set(error=partition.PartitionError(code))
+
+
 def overflowed(nbr: NeighborList) -> bool:
     """True if a rebuild since allocation ran out of room (host side; in
     any member of a batched list)."""

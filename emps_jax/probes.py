@@ -49,10 +49,12 @@ class ProbeSet:
         every = max(1, round(out.probe_dt / dt)) if out.probe_dt > 0 else 1
         return cls(names, points, radii, shepard, every)
 
-    def recorder(self):
+    def recorder(self, counted=None, total=None):
         """``record(state) -> dict`` for ``rollout.make_chunk``'s
         ``record_step``: "step" (), "pressure" (P,) Pa, and the bodies'
-        "force", "torque" (13)(14) and "pressure_force" (B, 3)."""
+        "force", "torque" (13)(14) and "pressure_force" (B, 3). Across
+        slabs (``sharded.py``): ``counted(tag)`` marks the rows not to count
+        INACTIVE and ``total`` sums the sensors' sums over the devices."""
         points, radii = jnp.asarray(self.points), jnp.asarray(self.radii)
         shepard = jnp.asarray(self.shepard)
 
@@ -65,9 +67,13 @@ class ProbeSet:
                 "pressure_force": s.pressure_force,
             }
             if len(self.names):
-                out["pressure"] = sensor_pressures(
-                    pt.x, pt.tag, pt.p, points.astype(pt.x.dtype), radii, shepard
+                tag = pt.tag if counted is None else counted(pt.tag)
+                sums = sensor_sums(
+                    pt.x, tag, pt.p, points.astype(pt.x.dtype), radii, shepard
                 )
+                if total is not None:
+                    sums = tuple(total(a) for a in sums)
+                out["pressure"] = sensor_ratio(*sums)
             return out
 
         return record
@@ -81,6 +87,12 @@ def sensor_pressures(x, tag, p, points, radii, shepard=None):
     A "mean" sensor averages the fluid and wall particles within its radius
     R with equal weights; a "shepard" sensor weights the fluid particles
     alone by (1 - r^2/R^2)^3 and divides by the sum of the weights."""
+    return sensor_ratio(*sensor_sums(x, tag, p, points, radii, shepard))
+
+
+def sensor_sums(x, tag, p, points, radii, shepard=None):
+    """The two sums of ``sensor_pressures``: sum of w P and sum of w, each
+    (P,), over the particles given (slabs add theirs before the ratio)."""
     if shepard is None:
         shepard = jnp.zeros(points.shape[0], bool)
     fluid = tag == Tag.FLUID
@@ -90,9 +102,13 @@ def sensor_pressures(x, tag, p, points, radii, shepard=None):
     smooth = jnp.where(fluid[None, :], jnp.clip(1.0 - q2, 0.0, None) ** 3, 0.0)
     flat = jnp.where(wet[None, :] & (q2 < 1.0), 1.0, 0.0)
     weight = jnp.where(shepard[:, None], smooth, flat)
-    total_weight = jnp.sum(weight, axis=1)
     # masked, not multiplied: 0 * inf would spoil every sensor
     total = jnp.sum(jnp.where(weight > 0, weight * p[None, :], 0.0), axis=1)
+    return total, jnp.sum(weight, axis=1)
+
+
+def sensor_ratio(total, total_weight):
+    """sum w P / sum w, 0 where nothing is in reach, (P,) Pa."""
     safe = jnp.where(total_weight > 0, total_weight, 1.0)
     return jnp.where(total_weight > 0, total / safe, 0.0)
 

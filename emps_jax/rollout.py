@@ -470,12 +470,15 @@ class Simulation:
         on_frames: Callable[[io.Frame], None] | None = None,
         progress: bool = True,
         on_probes: Callable[[dict], None] | None = None,
+        engine=None,
     ) -> dict:
         """Advance to t_end, handing each chunk's frames (an ``io.Frame`` of
         host NumPy arrays, leading axis F) to ``on_frames`` and its probe
         samples (``probes.Sampler``: "step" (T,), "pressure" (T, P) Pa with
         sensors, the bodies' "force", "torque", "pressure_force" (T, B, 3))
-        to ``on_probes``. Returns run statistics."""
+        to ``on_probes``. ``engine``: what advances the run after the
+        settling and frame 0 (None: ``drive`` on one device;
+        ``sharded.Slabs(n)``: across n devices). Returns run statistics."""
         if self.nbr is None:
             self.nbr = self.allocate(self.state, self.extra_capacity)
         if int(self.state.step) == 0 and self.cfg.time.settle > 0 and not self.settled:
@@ -505,6 +508,8 @@ class Simulation:
             )
         t_start, step0 = time.perf_counter(), int(self.state.step)
         try:
+            if engine is not None:
+                return engine.advance(self, on_frames, on_probes, bar, t_start)
             self.state, self.nbr, stats = self._drive(
                 self._chunk(),
                 self.params,
@@ -517,6 +522,12 @@ class Simulation:
         finally:
             if bar is not None:
                 bar.close()
+        return self.run_stats(step0, t_start, stats, int(self.nbr.idx.shape[1]))
+
+    def run_stats(self, step0: int, t_start: float, stats, width: int) -> dict:
+        """``run``'s statistics of the steps since ``step0``, begun at
+        ``t_start`` (perf_counter), from the drive's ``stats``; ``width``:
+        the list's capacity."""
         wall = time.perf_counter() - t_start
         steps = int(self.state.step) - step0
         return {
@@ -528,7 +539,7 @@ class Simulation:
             else 0.0,
             "reallocations": self.reallocations,
             "rebuilds": int(self.state.rebuilds),
-            "neighbour_capacity": int(self.nbr.idx.shape[1]),
+            "neighbour_capacity": width,
         }
 
     def _outputs(self, on_frames, on_probes):

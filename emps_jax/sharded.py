@@ -53,11 +53,12 @@ import numpy as np
 from jax import lax
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
-from jax_md import partition as jmd_partition
 
-from . import fluid
-from .neighbours import NeighborList, Neighbours
+from . import fluid, io
+from .neighbours import NeighborList, Neighbours, with_overflow
 from .params import Params, Static
+from .probes import ProbeSet
+from .rollout import drive, frame_of
 from .state import Particles, State, Tag
 
 AXIS = "slab"
@@ -517,11 +518,7 @@ def make_device_step(
         local, nbr = lax.cond(
             need, renew, lambda loc, nb: (exchange(loc), nb), local, nbr
         )
-        full = lax.pmax(local.overflow, AXIS)
-        code = nbr.error.code | jnp.where(
-            full != 0, int(jmd_partition.PartitionErrorCode.NEIGHBOR_LIST_OVERFLOW), 0
-        ).astype(nbr.error.code.dtype)
-        nbr = nbr.set(error=jmd_partition.PartitionError(code))
+        nbr = with_overflow(nbr, lax.pmax(local.overflow, AXIS) != 0)
         state, nbr = step_fn(params, local.state, nbr, pt.x[:m])
         return local.replace(state=state), nbr
 
@@ -538,7 +535,9 @@ class ShardedRun:
     allocation grown (``allocate``). bounds: the slabs' inner boundaries
     along x, m (default: equal particle counts). first: capacities of the
     first layout to use instead of the planned ones (keys "capacity",
-    "halo", "migrate"; to exercise the reallocation).
+    "halo", "migrate"; to exercise the reallocation). probes: the case's
+    sensors (``Simulation.probes``), recorded at every step as on one
+    device; None: only the bodies' loads.
     """
 
     static: Static
@@ -551,6 +550,7 @@ class ShardedRun:
     multiplier: float = 1.25
     devices: list | None = None
     first: dict | None = None
+    probes: ProbeSet | None = None
 
     def __post_init__(self):
         devices = self.devices or jax.devices()[: self.n_slabs]
@@ -563,6 +563,8 @@ class ShardedRun:
         self.mesh = Mesh(np.asarray(devices[: self.n_slabs]), (AXIS,))
         self._compiled = {}
         self._base: Layout | None = None
+        self._layout: Layout | None = None  # of the last chunk
+        self._n = 0
 
     # --- layouts --------------------------------------------------------
 
@@ -580,6 +582,7 @@ class ShardedRun:
             self._base = _resized(self._base, self.neighbours, **self.first)
         nbr = self.lists(self._base, state)
         self._width = nbr.idx.shape[-1]
+        self._n = len(state.particles.x)
         return self._placed(decompose(self.static, state, self._base)), nbr
 
     def lists(self, layout: Layout, state: State, extra: int = 0) -> SlabLists:
@@ -611,8 +614,6 @@ class ShardedRun:
         """Advance the one-device ``state`` by ``n_frames`` frames across the
         slabs with ``rollout.drive``; returns (the one-device state, the
         drive's stats)."""
-        from .rollout import drive  # rollout imports the fluid step too
-
         sstate, nbr = self.start(state)
         sstate, nbr, stats, _ = drive(
             self.chunk,
@@ -624,7 +625,7 @@ class ShardedRun:
             self.allocate,
             **drive_kw,
         )
-        self.last = sstate
+        self.last, self.last_width = sstate, nbr.idx.shape[-1]
         return gather(self.static, sstate), stats
 
     def _placed(self, tree):
@@ -635,7 +636,9 @@ class ShardedRun:
 
     def chunk(self, params: Params, sstate: SlabState, nbr: SlabLists, count=None):
         """``rollout.drive``'s chunk: frames_per_chunk frames of save_every
-        steps (only the first ``count`` step)."""
+        steps (only the first ``count`` step). Its records, per frame:
+        "error", "step", "bodies", "force" (as the State's) and "front",
+        the largest x of the fluid, m."""
         layout = nbr.layout
         if sstate.ids.shape[1] != layout.rows or sstate.send.shape[2] != layout.halo:
             state = gather(self.static, sstate)
@@ -644,6 +647,7 @@ class ShardedRun:
         if fn is None:
             fn = self._compiled[id(layout)] = self._compile(layout)
         count = self.frames_per_chunk if count is None else count
+        self._layout = layout
         new, lists, out = fn(params, sstate, nbr.lists, jnp.int32(count))
         return new, SlabLists(lists, layout), out
 
@@ -651,6 +655,18 @@ class ShardedRun:
         local = local_neighbours(self.neighbours, layout)
         device_step = make_device_step(self.static, local, layout)
         frames, every = self.frames_per_chunk, self.save_every
+        m, c = layout.bodies, layout.capacity
+
+        def counted(tag):  # the rows a device owns
+            rows = jnp.arange(tag.shape[0])
+            return jnp.where((rows >= m) & (rows < m + c), tag, jnp.int8(Tag.INACTIVE))
+
+        if self.probes is not None:
+            record_step = self.probes.recorder(counted, lambda a: lax.psum(a, AXIS))
+        else:
+
+            def record_step(s: State) -> dict:
+                return {"step": s.step, "force": s.force, "torque": s.torque}
 
         def body(params, sstate, lists, count):
             local_state = jax.tree.map(lambda a: a[0], sstate)
@@ -658,34 +674,91 @@ class ShardedRun:
 
             def one_step(carry, first):
                 loc, nb = carry
-                return device_step(params, loc, nb, first), None
+                loc, nb = device_step(params, loc, nb, first)
+                return (loc, nb), record_step(loc.state)
+
+            def go(carry, k):
+                firsts = (jnp.arange(every) == 0) & (k == 0)
+                return lax.scan(one_step, carry, firsts)
+
+            empty = jax.eval_shape(lambda c: go(c, 0)[1], (local_state, nbr))
+
+            def skip(carry, k):
+                return carry, jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), empty)
 
             def frame(carry, k):
-                def go(carry):
-                    firsts = (jnp.arange(every) == 0) & (k == 0)
-                    return lax.scan(one_step, carry, firsts)[0]
-
-                carry = lax.cond(k < count, go, lambda c: c, carry)
+                carry, steps = lax.cond(k < count, go, skip, carry, k)
                 loc = carry[0]
+                loads = (steps["force"].mean(0), steps["torque"].mean(0))
                 return carry, {
+                    "steps": steps,
+                    "frames": frame_of(loc.state, loads),
+                    "ids": loc.ids,
                     "error": loc.state.error,
-                    "step": loc.state.step,
-                    "bodies": loc.state.bodies,
                     "force": loc.state.force,
+                    "front": front(loc, layout),
                 }
 
             (loc, nbr), out = lax.scan(frame, (local_state, nbr), jnp.arange(frames))
             lead = lambda a: a[None]  # noqa: E731
             return jax.tree.map(lead, loc), jax.tree.map(lead, nbr), out
 
+        rows = P(None, AXIS)  # per-row records: each device's rows side by side
+        frame_spec = io.Frame(
+            **{
+                f.name: rows if f.name in _FIELDS + ("tag",) else P()
+                for f in dataclasses.fields(io.Frame)
+            }
+        )
+        if self.static.continuity is False:
+            frame_spec = dataclasses.replace(frame_spec, diffused=None)
+        out_spec = {
+            "steps": P(),
+            "frames": frame_spec,
+            "ids": rows,
+            "error": P(),
+            "force": P(),
+            "front": P(),
+        }
         mapped = jax.shard_map(
             body,
             mesh=self.mesh,
             in_specs=(P(), P(AXIS), P(AXIS), P()),
-            out_specs=(P(AXIS), P(AXIS), P()),
+            out_specs=(P(AXIS), P(AXIS), out_spec),
             check_vma=False,
         )
         return jax.jit(mapped)
+
+    def frames(self, out: dict) -> io.Frame:
+        """A chunk's ``out["frames"]`` (host arrays, leading frame axis F)
+        as one-device frames: each owned row back in its particle's row,
+        the body rows from slab 0."""
+        fr, ids = out["frames"], np.asarray(out["ids"])
+        layout = self._base if self._layout is None else self._layout
+        e, m, c = layout.rows, layout.bodies, layout.capacity
+        local = np.arange(ids.shape[1]) % e
+        owned = (local >= m) & (local < m + c)
+        body = np.asarray(self.static.body_rows, int)
+        changes = {}
+        for name in _FIELDS + ("tag",):
+            a = getattr(fr, name)
+            if a is None:
+                continue
+            a = np.asarray(a)
+            full = np.zeros((a.shape[0], self._n, *a.shape[2:]), a.dtype)
+            for f in range(a.shape[0]):
+                take = owned & (ids[f] >= 0)
+                full[f, ids[f, take]] = a[f, take]
+                full[f, body] = a[f, :m]
+            changes[name] = full
+        return dataclasses.replace(fr, **changes)
+
+
+def front(local: SlabState, layout: Layout):
+    """The largest x of the fluid over every slab, m (inside shard_map)."""
+    pt, m, c = local.state.particles, layout.bodies, layout.capacity
+    fluid_x = jnp.where(pt.tag[m : m + c] == Tag.FLUID, pt.x[m : m + c, 0], -jnp.inf)
+    return lax.pmax(jnp.max(fluid_x), AXIS)
 
 
 def _resized(layout: Layout, neighbours: Neighbours, **sizes) -> Layout:
@@ -715,3 +788,45 @@ def _with_halo(static, state: State, layout: Layout, s: SlabState, k: int):
     xk[m + c : m + c + len(left)] = x[left]
     xk[m + c + h : m + c + h + len(right)] = x[right]
     return xk
+
+
+@dataclasses.dataclass
+class Slabs:
+    """``Simulation.run``'s engine across ``n`` devices:
+    ``sim.run(engine=Slabs(4))`` writes what a one-device run writes
+    (frames, probes at every step, loads), the settling done before on one
+    device."""
+
+    n: int
+
+    def advance(self, sim, on_frames, on_probes, bar, t_start) -> dict:
+        """Run ``sim`` from its state to its last frame across the slabs;
+        returns ``Simulation.run``'s statistics."""
+        run = ShardedRun(
+            sim.static,
+            sim.params,
+            sim.neighbours,
+            self.n,
+            sim.save_every,
+            sim.cfg.time.frames_per_chunk,
+            probes=sim.probes,
+        )
+        handle = sim._outputs(on_frames, on_probes)
+        step0 = int(sim.state.step)
+
+        def on_output(out):
+            handle({**out, "frames": run.frames(out)})
+
+        sim.state, stats = run.run(
+            sim.state,
+            sim.n_frames - sim.frame_index,
+            on_output=on_output,
+            explain=lambda o, k: sim._explain(run.frames(o), k),
+            time_of=lambda s: sim.time_of(s.step),
+            progress=None if bar is None else bar.update,
+        )
+        sim.nbr = None  # a one-device list is allocated again when needed
+        sim.reallocations += stats.reallocations
+        return sim.run_stats(step0, t_start, stats, int(run.last_width)) | {
+            "slabs": self.n
+        }

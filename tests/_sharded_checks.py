@@ -78,12 +78,15 @@ def compare(ref, got) -> dict:
     return out
 
 
-def main(path):
-    results = {}
+def main(path, most=4):
+    """Every check, on up to ``most`` devices (the first ``jax.devices()``)."""
+    results = {"devices": [str(d) for d in jax.devices()[:most]]}
     for name, (case, sets, slabs) in CASES.items():
         sim = rollout.Simulation.from_config(config.load(case, sets))
         ref = one_device(sim)
         for n, bounds in slabs.items():
+            if n > most:
+                continue
             # the 4-slab dam break starts with buffers too small on purpose:
             # the driver must re-run its chunks with larger ones
             small = (
@@ -105,19 +108,26 @@ def main(path):
             r["halo_rows"] = np.asarray(run.last.halo_rows).tolist()
             r["reallocations"] = stats.reallocations
             results[f"{name}|{n}"] = r
-    # refusals
+    # refusals: slabs narrower than the halo; more slabs than devices
     try:
-        sharded.ShardedRun(
-            sim.static, sim.params, sim.neighbours, 4, EVERY, bounds=[0.3, 0.35, 0.6]
-        ).start(sim.state)
+        if most >= 4:
+            sharded.ShardedRun(
+                sim.static,
+                sim.params,
+                sim.neighbours,
+                4,
+                EVERY,
+                bounds=[0.3, 0.35, 0.6],
+            ).start(sim.state)
         results["narrow"] = ""
     except ValueError as e:
         results["narrow"] = str(e)
+    too_many = len(jax.devices()) + 1
     try:
-        sharded.ShardedRun(sim.static, sim.params, sim.neighbours, 8, EVERY)
-        results["devices"] = ""
+        sharded.ShardedRun(sim.static, sim.params, sim.neighbours, too_many, EVERY)
+        results["too_few_devices"] = ""
     except ValueError as e:
-        results["devices"] = str(e)
+        results["too_few_devices"] = str(e)
     with open(path, "w") as f:
         json.dump(results, f, indent=1)
 

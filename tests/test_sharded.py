@@ -69,7 +69,8 @@ def test_floating_box_across_a_boundary_keeps_its_momentum(checks):
 def test_refusals_name_what_to_change(checks):
     assert "narrower than the halo" in checks["narrow"]
     assert "use fewer slabs" in checks["narrow"]
-    assert "xla_force_host_platform_device_count=8" in checks["devices"]
+    assert "5 slabs need 5 devices, 4 present" in checks["too_few_devices"]
+    assert "xla_force_host_platform_device_count=5" in checks["too_few_devices"]
 
 
 def test_parking_places_are_a_list_reach_apart():

@@ -15,7 +15,9 @@ The default cases are all real runs; ``--window`` adds the window kind (and
 ``--builder jax-md`` measures with jax-md's own list builder).
 
 The first chunk (compilation) is timed apart. Particle-steps count every
-particle in the step (fluid, wall and dummy), as the peers' figures do.
+particle in the step (fluid, wall and dummy), as the peers' figures do;
+fluid particle-steps, beside them, count the fluid only (the 3D case is
+76 % walls and dummies, whose rows the step's passes mostly skip).
 
     python experiments/bench/bench.py [--quick]
 """
@@ -143,7 +145,13 @@ def main():
         help="only these runs, as NAME:KIND:DTYPE (2d_90k:window:float64)",
     )
     ap.add_argument("--out", default=str(HERE / "results.json"))
+    ap.add_argument(
+        "--table", action="store_true", help="only rewrite the table from the JSON"
+    )
     args = ap.parse_args()
+    if args.table:
+        write(json.loads(Path(args.out).read_text())["rows"], args.out)
+        return
     if args.one:
         c, res, steps, dtype = args.one
         print(json.dumps(one(c, int(res), int(steps), dtype, args.builder, args.skin)))
@@ -209,10 +217,11 @@ def write(rows: list[dict], out: str) -> None:
     }
     Path(out).write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     lines = [
-        "| case | dtype | builder | skin/l0 | run | particles | M particle-steps/s measured | ms/step "
+        "| case | dtype | builder | skin/l0 | run | particles | fluid | M particle-steps/s measured "
+        "| M fluid particle-steps/s | ms/step "
         "| rebuilds (motion + frame) / steps | ms per rebuild "
         "| M particle-steps/s at the real-run rebuild rate | peak RSS MiB |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         proj = r.get("projected_particle_steps_per_s")
@@ -223,8 +232,10 @@ def write(rows: list[dict], out: str) -> None:
         )
         lines.append(
             f"| {r['name']} | {r['dtype']} | {r['builder']} | {r.get('skin', 0.6)} "
-            f"| {r['kind']} | {r['particles']} "
-            f"| {r['particle_steps_per_s'] / 1e6:.2f} | {r['ms_per_step']} "
+            f"| {r['kind']} | {r['particles']} | {r['fluid']} "
+            f"| {r['particle_steps_per_s'] / 1e6:.2f} "
+            f"| {r['particle_steps_per_s'] * r['fluid'] / r['particles'] / 1e6:.2f} "
+            f"| {r['ms_per_step']} "
             f"| {r['rebuilds']} + {r['forced_rebuilds']} / {r['steps']} | {r['rebuild_ms']} "
             f"| {proj} | {r['peak_rss_mib']} |"
         )
