@@ -21,7 +21,7 @@ test: $(BIN)/emps
 	$(BIN)/ruff format --check .
 	$(BIN)/ruff check .
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=15
 
 lint: $(BIN)/emps
 	$(BIN)/ruff format .

@@ -210,10 +210,10 @@ def plan(
     lo = np.array((-np.inf,) + bounds)
     hi = np.array(bounds + (np.inf,))
     xo = x[others, 0]
-    halo = max(
-        int(
-            np.sum((own == s) & (xo < lo[s] + w))
-            + np.sum((own == s) & (xo >= hi[s] - w))
+    halo = max(  # rows one side of a slab sends to its neighbour
+        max(
+            int(np.sum((own == s) & (xo < lo[s] + w))),
+            int(np.sum((own == s) & (xo >= hi[s] - w))),
         )
         for s in range(n_slabs)
     )
@@ -508,7 +508,8 @@ def make_device_step(
         local = exchange(migrate(local))
         x = local.state.particles.x
         nbr = neighbours.rebuild(x, nbr)
-        return local, nbr
+        counted = local.state.replace(rebuilds=local.state.rebuilds + 1)
+        return local.replace(state=counted), nbr
 
     def device_step(params, local: SlabState, nbr, first):
         pt = local.state.particles
@@ -520,6 +521,12 @@ def make_device_step(
         )
         nbr = with_overflow(nbr, lax.pmax(local.overflow, AXIS) != 0)
         state, nbr = step_fn(params, local.state, nbr, pt.x[:m])
+        if static.rows is not None:  # as on one device: dummies get no (9) sum
+            new = state.particles
+            no_sum = new.tag == Tag.DUMMY
+            state = state.replace(
+                particles=new.replace(n=jnp.where(no_sum, 0.0, new.n))
+            )
         return local.replace(state=state), nbr
 
     return device_step
@@ -642,7 +649,11 @@ class ShardedRun:
         layout = nbr.layout
         if sstate.ids.shape[1] != layout.rows or sstate.send.shape[2] != layout.halo:
             state = gather(self.static, sstate)
+            # the diagnostics carry over; the overflow bits must not (they
+            # would raise the list's at once)
+            counters = {k: getattr(sstate, k) for k in ("migrated", "halo_rows")}
             sstate = self._placed(decompose(self.static, state, layout))
+            sstate = sstate.replace(**counters)
         fn = self._compiled.get(id(layout))
         if fn is None:
             fn = self._compiled[id(layout)] = self._compile(layout)

@@ -28,17 +28,25 @@ BRIDGE = [
     "bridge.clearance=0.012",
     "output.plot=false",
 ]
+# 2 and 4 slabs for the dam break; the box on 4, the bridge on 2 (each of
+# the other counts took CI time and added no new path)
 CASES = {
     # name: (case, overrides, {slabs: bounds or None})
     "dam_break": ("lobovsky_2d", ["numerics.l0=0.015"], {2: None, 4: None}),
+    # the stabilised scheme's carried density crosses the slabs too
+    "stabilised": (
+        "lobovsky_2d",
+        ["numerics.l0=0.015", "numerics.scheme='stabilised'"],
+        {2: None},
+    ),
     # the box spans x = 0.155-0.245 m: the boundary at 0.2 cuts it
     "floating_box": (
         "floating_box_2d",
         ["numerics.l0=0.008"],
-        {2: [0.2], 4: [0.1, 0.2, 0.3]},
+        {4: [0.1, 0.2, 0.3]},
     ),
     # the deck spans x = 0.212-0.312 m: the boundary at 0.25 cuts it
-    "bridge": ("bridge_section_2d", BRIDGE, {2: [0.25], 4: [0.1, 0.25, 0.4]}),
+    "bridge": ("bridge_section_2d", BRIDGE, {2: [0.25]}),
 }
 
 
@@ -58,6 +66,7 @@ def compare(ref, got) -> dict:
     out = {
         "dx": float(np.abs(np.asarray(a.x) - np.asarray(b.x)).max()),
         "dv": float(np.abs(np.asarray(a.v) - np.asarray(b.v)).max()),
+        "dn": float(np.abs(np.asarray(a.n) - np.asarray(b.n)).max()),
         "tags_equal": bool(np.array_equal(np.asarray(a.tag), np.asarray(b.tag))),
         "steps": int(got.step),
         "error": int(got.error),

@@ -1,8 +1,9 @@
 """One run over 2 and 4 slabs (``sharded.py``) against one device.
 
 The checks run in a process of their own with four forced host devices
-(``tests/_sharded_checks.py``): 200 steps in float64 of a dam break, a
-floating box that a slab boundary cuts, and the bridge section.
+(``tests/_sharded_checks.py``): 200 steps in float64 of a dam break (2
+and 4 slabs, and the stabilised scheme on 2), a floating box that slab
+boundaries cut (4) and the bridge section (2).
 """
 
 import json
@@ -34,10 +35,12 @@ def checks(tmp_path_factory):
     return json.loads(out.read_text())
 
 
-@pytest.mark.parametrize("case", ["dam_break", "floating_box", "bridge"])
-@pytest.mark.parametrize("slabs", [2, 4])
-def test_slabs_equal_one_device_to_round_off(checks, case, slabs):
-    r = checks[f"{case}|{slabs}"]
+@pytest.mark.parametrize(
+    "key", ["dam_break|2", "dam_break|4", "floating_box|4", "bridge|2"]
+)
+def test_slabs_equal_one_device_to_round_off(checks, key):
+    case = key.split("|")[0]
+    r = checks[key]
     assert r["error"] == 0 and r["steps"] == 200 and r["tags_equal"]
     # round-off: the pair sums run in another order (l0 = 8-15 mm, u ~ 1 m/s)
     assert r["dx"] < 1e-12, r["dx"]
@@ -45,6 +48,12 @@ def test_slabs_equal_one_device_to_round_off(checks, case, slabs):
     if case != "dam_break":
         assert r["body_dx"] < 1e-12 and r["body_dv"] < 1e-12
         assert r["force_rel"] < 1e-9
+
+
+def test_stabilised_scheme_across_slabs_equals_one_device(checks):
+    r = checks["stabilised|2"]
+    assert r["error"] == 0 and r["steps"] == 200 and r["tags_equal"]
+    assert r["dx"] < 1e-12 and r["dv"] < 1e-10 and r["dn"] < 1e-10
 
 
 def test_particles_migrate_and_the_halo_is_exchanged(checks):

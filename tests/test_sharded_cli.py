@@ -38,6 +38,7 @@ def test_emps_run_across_slabs_writes_the_same_run_file(tmp_path):
         for k in (0, 3, 6):
             a, b = one.frame(k), two.frame(k)
             np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(b.n, a.n, rtol=0, atol=1e-9)
             np.testing.assert_array_equal(b.tag, a.tag)
             np.testing.assert_allclose(b.body_x, a.body_x, rtol=0, atol=1e-12)
             np.testing.assert_allclose(b.body_force, a.body_force, rtol=1e-9, atol=1e-9)

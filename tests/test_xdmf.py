@@ -59,7 +59,7 @@ def test_emps_run_writes_xdmf(tmp_path_factory):
 def test_emps_run_writes_xdmf_after_an_error_stop(tmp_path, monkeypatch, capsys):
     """The error path of emps run: a run that stops after its first frame."""
 
-    def stopped(self, on_frames, progress=False, on_probes=None):
+    def stopped(self, on_frames, progress=False, on_probes=None, engine=None):
         frame = rollout.frame_of(self.state)
         on_frames(jax.tree.map(lambda a: np.asarray(a)[None], frame))
         raise rollout.SimulationError("stopped by the test")

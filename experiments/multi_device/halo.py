@@ -72,6 +72,9 @@ def volume() -> list[dict]:
                 "halo_rows_per_slab": halo.tolist(),
                 "halo_rows_total": int(halo.sum()),
                 "halo_bytes_per_step": int(halo.sum()) * row_bytes,
+                # what ppermute moves: each boundary's two H-row buffers, full or not
+                "buffer_bytes_per_step": 2 * (n - 1) * layout.halo * row_bytes,
+                "halo_capacity": layout.halo,
                 "rows_stepped_per_device": layout.rows,
                 "capacity_per_device": layout.capacity,
                 "reach_m": layout.reach,
@@ -141,16 +144,20 @@ def hook_cost() -> dict:
 def table(rows, cost) -> str:
     lines = [
         "Lobovsky 2D dam break, H/l0 = 80, float64, 200 steps; halo rows as",
-        "received at the last renewal (each is sent once per step).",
+        "received at the last renewal (each is sent once per step); the",
+        "buffers are sent whole (their capacity, padded), which is what moves.",
+        "A one-device run steps all 15 820 rows, its passes the moving ones.",
         "",
         "| slabs | particles | halo rows per slab | halo rows in all | halo kB per step "
+        "| halo buffer rows per side | kB the buffers move per step "
         "| rows stepped per device | owned capacity per device | migrated in 200 steps |",
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['slabs']} | {r['particles']} | {r['halo_rows_per_slab']} "
             f"| {r['halo_rows_total']} | {r['halo_bytes_per_step'] / 1e3:.1f} "
+            f"| {r['halo_capacity']} | {r['buffer_bytes_per_step'] / 1e3:.1f} "
             f"| {r['rows_stepped_per_device']} | {r['capacity_per_device']} | {r['migrated']} |"
         )
     t = cost["ms_per_step"]
