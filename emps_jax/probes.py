@@ -49,6 +49,11 @@ class ProbeSet:
         every = max(1, round(out.probe_dt / dt)) if out.probe_dt > 0 else 1
         return cls(names, points, radii, shepard, every)
 
+    @classmethod
+    def none(cls, dim: int) -> ProbeSet:
+        """No sensors (the bodies' loads are still recorded), every step."""
+        return cls((), np.zeros((0, dim)), np.zeros(0), np.zeros(0, bool), 1)
+
     def recorder(self, counted=None, total=None):
         """``record(state) -> dict`` for ``rollout.make_chunk``'s
         ``record_step``: "step" (), "pressure" (P,) Pa, and the bodies'

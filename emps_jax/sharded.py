@@ -172,6 +172,13 @@ def owners(x: np.ndarray, bounds) -> np.ndarray:
     return np.searchsorted(np.asarray(bounds, float), x, side="right")
 
 
+def _owned(static: Static, x: np.ndarray, bounds) -> tuple[np.ndarray, np.ndarray]:
+    """The one-device rows that are not in a body, and the slab of each
+    (host side; body rows are on every slab). x: (N, d) m."""
+    others = np.setdiff1d(np.arange(len(x)), np.asarray(static.body_rows, int))
+    return others, owners(x[others, 0], bounds)
+
+
 def plan(
     static: Static,
     state: State,
@@ -190,9 +197,9 @@ def plan(
     particles from two slabs away."""
     x = np.asarray(state.particles.x, float)
     body = np.asarray(static.body_rows, int)
-    others = np.setdiff1d(np.arange(len(x)), body)
     w, skin = reach(static, neighbours.skin), neighbours.skin
     if bounds is None:
+        others = np.setdiff1d(np.arange(len(x)), body)
         bounds = np.quantile(x[others, 0], np.arange(1, n_slabs) / n_slabs)
     bounds = tuple(float(b) for b in np.sort(np.asarray(bounds, float)))
     if len(bounds) != n_slabs - 1:
@@ -205,7 +212,7 @@ def plan(
             f"slabs of {np.round(widths, 4).tolist()} m are narrower than the halo "
             f"({w + skin:.4g} m = 3 r_e + 2 skin + l0): use fewer slabs or a finer l0"
         )
-    own = owners(x[others, 0], bounds)
+    others, own = _owned(static, x, bounds)
     counts = np.bincount(own, minlength=n_slabs)
     lo = np.array((-np.inf,) + bounds)
     hi = np.array(bounds + (np.inf,))
@@ -248,10 +255,8 @@ def decompose(static: Static, state: State, layout: Layout) -> SlabState:
     rows are filled at the first renewal. Raises ValueError if a slab holds
     more than its capacity."""
     pt = jax.device_get(state.particles)
-    n_all = len(pt.x)
     body = np.asarray(static.body_rows, int)
-    others = np.setdiff1d(np.arange(n_all), body)
-    own = owners(np.asarray(pt.x)[others, 0], layout.bounds)
+    others, own = _owned(static, np.asarray(pt.x), layout.bounds)
     m, c = layout.bodies, layout.capacity
     per, ids = [], []
     for s in range(layout.n_slabs):
@@ -377,17 +382,23 @@ def _shift(a, direction: int, n_slabs: int):
 
 
 def _fields(pt: Particles, ids, rows: slice) -> dict:
-    """The particle fields and ids (+1, so that 0 means none) of ``rows``,
-    with one empty row appended (index C: "none")."""
+    """The particle fields and ids (+1, so that 0 means none) of ``rows``."""
     out = {
         k: getattr(pt, k)[rows]
         for k in _FIELDS + ("tag",)
         if getattr(pt, k) is not None
     }
     out["id1"] = ids[rows] + 1
-    empty = {k: jnp.zeros_like(a[:1]) for k, a in out.items()}
-    empty["tag"] = jnp.full((1,), Tag.INACTIVE, jnp.int8)
-    return {k: jnp.concatenate([a, empty[k]]) for k, a in out.items()}
+    return out
+
+
+def _picked(fields: dict, idx) -> dict:
+    """The rows idx of ``fields``; an index past the end (C: "none") gives
+    a row of zeros, id1 0, which ``_placed`` makes empty."""
+    return {
+        k: jnp.take(a, idx, axis=0, mode="fill", fill_value=0)
+        for k, a in fields.items()
+    }
 
 
 def _placed(block: dict, park):
@@ -446,10 +457,8 @@ def make_device_step(
 
     def exchange(local: SlabState) -> SlabState:
         pt, ids = local.state.particles, local.ids
-        lo, hi, s = slab_edges(pt.x.dtype)
         mine = _fields(pt, ids, owned)
-        to_left = jax.tree.map(lambda a: a[local.send[0]], mine)
-        to_right = jax.tree.map(lambda a: a[local.send[1]], mine)
+        to_left, to_right = _picked(mine, local.send[0]), _picked(mine, local.send[1])
         from_left = _placed(_shift(to_right, +1, n_slabs), park[m + c : m + c + h])
         from_right = _placed(_shift(to_left, -1, n_slabs), park[m + c + h :])
         pt, ids = _write(pt, ids, from_left, m + c)
@@ -460,15 +469,14 @@ def make_device_step(
         pt, ids = local.state.particles, local.ids
         lo, hi, s = slab_edges(pt.x.dtype)
         mine = _fields(pt, ids, owned)
-        x0, real = mine["x"][:c, 0], mine["id1"][:c] > 0
-        moving = real & (mine["tag"][:c] == Tag.FLUID)
+        x0, real = mine["x"][:, 0], mine["id1"] > 0
+        moving = real & (mine["tag"] == Tag.FLUID)
         left, right = moving & (x0 < lo), moving & (x0 >= hi)
         out_l = jnp.nonzero(left, size=g, fill_value=c)[0]
         out_r = jnp.nonzero(right, size=g, fill_value=c)[0]
-        got_r = _shift(jax.tree.map(lambda a: a[out_l], mine), -1, n_slabs)
-        got_l = _shift(jax.tree.map(lambda a: a[out_r], mine), +1, n_slabs)
-        stay = jax.tree.map(lambda a: a[:c], mine)
-        stay["id1"] = jnp.where(real & ~left & ~right, stay["id1"], 0)
+        got_r = _shift(_picked(mine, out_l), -1, n_slabs)
+        got_l = _shift(_picked(mine, out_r), +1, n_slabs)
+        stay = dict(mine, id1=jnp.where(real & ~left & ~right, mine["id1"], 0))
         pool = jax.tree.map(lambda *a: jnp.concatenate(a), stay, got_l, got_r)
         order = jnp.argsort(pool["id1"] == 0, stable=True)[:c]
         count = jnp.sum(pool["id1"] > 0)
@@ -490,11 +498,9 @@ def make_device_step(
             ]
         ).astype(jnp.int32)
         full = full | jnp.where((jnp.sum(to_l) > h) | (jnp.sum(to_r) > h), HALO_FULL, 0)
-        sent = jnp.sum(to_l) + jnp.sum(to_r)
         received = _shift(jnp.sum(to_r), +1, n_slabs) + _shift(
             jnp.sum(to_l), -1, n_slabs
         )
-        del sent
         return local.replace(
             state=local.state.replace(particles=pt),
             ids=ids,
@@ -544,7 +550,7 @@ class ShardedRun:
     first layout to use instead of the planned ones (keys "capacity",
     "halo", "migrate"; to exercise the reallocation). probes: the case's
     sensors (``Simulation.probes``), recorded at every step as on one
-    device; None: only the bodies' loads.
+    device; None: none, only the bodies' loads.
     """
 
     static: Static
@@ -587,19 +593,22 @@ class ShardedRun:
         )
         if self.first:
             self._base = _resized(self._base, self.neighbours, **self.first)
-        nbr = self.lists(self._base, state)
+        host = decompose(self.static, state, self._base)
+        nbr = self._lists(self._base, state, host)
         self._width = nbr.idx.shape[-1]
         self._n = len(state.particles.x)
-        return self._placed(decompose(self.static, state, self._base)), nbr
+        return self._on_mesh(host), nbr
 
-    def lists(self, layout: Layout, state: State, extra: int = 0) -> SlabLists:
-        """Each slab's list, one shape, for ``state`` (one-device)."""
+    def _lists(
+        self, layout: Layout, state: State, host: SlabState, extra: int = 0
+    ) -> SlabLists:
+        """Each slab's list, one shape, for the one-device ``state`` laid
+        out as ``host`` (``decompose``)."""
         local = local_neighbours(self.neighbours, layout)
-        s = decompose(self.static, state, layout)
-        xs = [_with_halo(self.static, state, layout, s, k) for k in range(self.n_slabs)]
+        xs = _with_halos(self.static, state, layout, host)
         lists = local.allocate_shared(xs, extra)
         stacked = jax.tree.map(lambda *a: jnp.stack(a), *lists)
-        return SlabLists(self._placed(stacked), layout)
+        return SlabLists(self._on_mesh(stacked), layout)
 
     def allocate(self, sstate: SlabState, extra: int) -> SlabLists:
         """``rollout.drive``'s reallocation: every capacity (slab, halo,
@@ -615,7 +624,7 @@ class ShardedRun:
             self._base.bounds,
             multiplier,
         )
-        return self.lists(layout, state, extra)
+        return self._lists(layout, state, decompose(self.static, state, layout), extra)
 
     def run(self, state: State, n_frames: int, **drive_kw) -> tuple[State, object]:
         """Advance the one-device ``state`` by ``n_frames`` frames across the
@@ -635,7 +644,7 @@ class ShardedRun:
         self.last, self.last_width = sstate, nbr.idx.shape[-1]
         return gather(self.static, sstate), stats
 
-    def _placed(self, tree):
+    def _on_mesh(self, tree):
         sharding = NamedSharding(self.mesh, P(AXIS))
         return jax.tree.map(lambda a: jax.device_put(jnp.asarray(a), sharding), tree)
 
@@ -652,7 +661,7 @@ class ShardedRun:
             # the diagnostics carry over; the overflow bits must not (they
             # would raise the list's at once)
             counters = {k: getattr(sstate, k) for k in ("migrated", "halo_rows")}
-            sstate = self._placed(decompose(self.static, state, layout))
+            sstate = self._on_mesh(decompose(self.static, state, layout))
             sstate = sstate.replace(**counters)
         fn = self._compiled.get(id(layout))
         if fn is None:
@@ -672,12 +681,8 @@ class ShardedRun:
             rows = jnp.arange(tag.shape[0])
             return jnp.where((rows >= m) & (rows < m + c), tag, jnp.int8(Tag.INACTIVE))
 
-        if self.probes is not None:
-            record_step = self.probes.recorder(counted, lambda a: lax.psum(a, AXIS))
-        else:
-
-            def record_step(s: State) -> dict:
-                return {"step": s.step, "force": s.force, "torque": s.torque}
+        probes = self.probes or ProbeSet.none(self.static.dim)
+        record_step = probes.recorder(counted, lambda a: lax.psum(a, AXIS))
 
         def body(params, sstate, lists, count):
             local_state = jax.tree.map(lambda a: a[0], sstate)
@@ -782,23 +787,24 @@ def _resized(layout: Layout, neighbours: Neighbours, **sizes) -> Layout:
     return dataclasses.replace(out, park=park)
 
 
-def _with_halo(static, state: State, layout: Layout, s: SlabState, k: int):
-    """Slab k's rows with their halo filled from the one-device state, as
-    the first renewal fills them (host side, for sizing its list)."""
+def _with_halos(static, state: State, layout: Layout, s: SlabState) -> list:
+    """Each slab's rows (E, d) with their halo filled from the one-device
+    state, as the first renewal fills them (host side, for sizing the
+    lists)."""
     x = np.asarray(state.particles.x)
-    body = np.asarray(static.body_rows, int)
-    others = np.setdiff1d(np.arange(len(x)), body)
+    others, own = _owned(static, x, layout.bounds)
     xo = x[others, 0]
-    own = owners(xo, layout.bounds)
     edges = (-np.inf,) + layout.bounds + (np.inf,)
-    lo, hi, w = edges[k], edges[k + 1], layout.reach
-    left = others[(own == k - 1) & (xo >= lo - w)][: layout.halo]
-    right = others[(own == k + 1) & (xo < hi + w)][: layout.halo]
-    xk = np.array(np.asarray(s.state.particles.x)[k])
-    m, c, h = layout.bodies, layout.capacity, layout.halo
-    xk[m + c : m + c + len(left)] = x[left]
-    xk[m + c + h : m + c + h + len(right)] = x[right]
-    return xk
+    m, c, h, w = layout.bodies, layout.capacity, layout.halo, layout.reach
+    out = []
+    for k in range(layout.n_slabs):
+        left = others[(own == k - 1) & (xo >= edges[k] - w)][:h]
+        right = others[(own == k + 1) & (xo < edges[k + 1] + w)][:h]
+        xk = np.array(np.asarray(s.state.particles.x)[k])
+        xk[m + c : m + c + len(left)] = x[left]
+        xk[m + c + h : m + c + h + len(right)] = x[right]
+        out.append(xk)
+    return out
 
 
 @dataclasses.dataclass
