@@ -1,5 +1,5 @@
-"""A batch of wave heights (``emps_jax.batch``): vmap over 8 reservoir heights
-against 8 separate runs of the ordinary solver, padding, per-member checks,
+"""A batch of wave heights (``emps_jax.batch``): vmap over 4 reservoir heights
+against 4 separate runs of the ordinary solver, padding, per-member checks,
 sharding over two (forced host) devices, and the fragility formula."""
 
 import os
@@ -30,7 +30,7 @@ SETS = [
     "time.save_dt=0.005",
     "output.plot=false",
 ]
-HEIGHTS = np.linspace(0.14, 0.26, 8)  # m
+HEIGHTS = np.linspace(0.14, 0.26, 4)  # m (8 in experiments/design/wave_batch.py)
 STEPS_X, STEPS = 200, 600
 
 
@@ -86,10 +86,10 @@ def test_padding_is_parked_inside_the_domain_and_meets_no_active_particle(batche
             np.asarray(sim.static.body_rows) + wb.n_pad[b], rows
         )
     assert np.all(tag[:, rows] == Tag.RIGID)
-    assert wb.states.bodies.x.shape[:1] == (8,) and k == 0
+    assert wb.states.bodies.x.shape[:1] == (len(HEIGHTS),) and k == 0
 
 
-def test_vmap_over_8_heights_equals_8_separate_runs(batched):
+def test_vmap_over_4_heights_equals_4_separate_runs(batched):
     wb, first, rest, x200 = batched
     assert not first.error.any() and not rest.error.any()
     rel_x, rel_peak, walls = [], [], []

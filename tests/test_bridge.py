@@ -127,7 +127,10 @@ def test_held_submerged_deck_carries_its_buoyancy():
 
 def test_deck_fails_exactly_when_capacity_is_below_the_peak_uplift():
     """(16) swept across one wave: the held run's peak F_v decides. A small
-    bore on a coarse section; the runs share one compiled chunk."""
+    bore on a coarse section; the runs share one compiled chunk. The two
+    runs with a capacity stop at the end of the frame in which the held
+    run's peak came: until then they are the held run, and after it the
+    held run's F_v stays below its peak."""
     cfg = section(
         "numerics.l0=0.008",
         "scene.tank=[1.2, 0.3]",
@@ -141,10 +144,15 @@ def test_deck_fails_exactly_when_capacity_is_below_the_peak_uplift():
     )
     sim = Simulation.from_config(cfg)
     start, params = sim.state, sim.params
-    sim.run(progress=False)
+    frames, _ = sim.run_to_arrays()
     peak = float(sim.state.bearings.peak_uplift[0])
     weight = float(sim.params.bodies.mass[0]) * cfg.physics.g
-    print(f"peak uplift of the held deck {peak:.4g} N/m = {peak / weight:+.3f} W")
+    came = int(np.argmax(frames["body_peak_uplift"][:, 0] >= peak))
+    print(
+        f"peak uplift of the held deck {peak:.4g} N/m = {peak / weight:+.3f} W, "
+        f"in frame {came} of {sim.n_frames} (t = {frames['t'][came]:.3f} s)"
+    )
+    sim.timing = sim.timing._replace(n_frames=came)
     assert bool(sim.state.bearings.held[0])
     assert peak > -weight  # the wave did lift: F_v rose above the dead weight
     outcome = {}
