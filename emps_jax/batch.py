@@ -73,13 +73,19 @@ from .params import Params, Static
 from .state import Error, State, Tag
 
 
-def member_config(cfg: Config, h0: float, capacity: float) -> Config:
+def member_config(
+    cfg: Config, h0: float, capacity: float, seed: int | None = None
+) -> Config:
     """``cfg`` with reservoir height ``h0`` m and the bearing capacity
-    ``capacity`` (deck weights; inf: never fails)."""
+    ``capacity`` (deck weights; inf: never fails); with ``seed``, the seed
+    of the start's jitter (``scene.seed``)."""
     b = dataclasses.replace(
         cfg.bridge, reservoir_height=float(h0), bearing_capacity=float(capacity)
     )
-    return dataclasses.replace(cfg, bridge=b)
+    out = dataclasses.replace(cfg, bridge=b)
+    if seed is not None:
+        out = dataclasses.replace(out, scene=dataclasses.replace(cfg.scene, seed=seed))
+    return out
 
 
 def shared_step(cfgs) -> float:
@@ -267,17 +273,34 @@ class WaveBatch:
         extra_capacity: int = 8,
         devices=None,
         settle: bool = True,
+        seeds=None,
     ) -> WaveBatch:
         """Build, pad and stack the members (host side). ``capacity``: the
         bearing capacity in deck weights (inf: held throughout); devices: for
         the mesh (default all; one device: no sharding); settle: run each
-        member's ``time.settle`` (if any) before padding."""
+        member's ``time.settle`` (if any) before padding; seeds: (B,) seeds
+        of each member's jitter of the fluid's start (``scene.seed``; needs
+        ``scene.jitter`` > 0), so that members of one h0 differ."""
         from .rollout import Simulation
 
         if not cfg.bridge.enabled:
             raise ValueError("a wave batch needs a [bridge] with enabled = true")
         heights = np.asarray(heights, float)
-        cfgs = [member_config(cfg, h, capacity) for h in heights]
+        if seeds is None:
+            seeds = [None] * len(heights)
+        elif len(seeds) != len(heights):
+            raise ValueError(
+                f"{len(seeds)} seeds for {len(heights)} heights: give one seed per member"
+            )
+        elif cfg.scene.jitter <= 0:
+            raise ValueError(
+                "seeds without jitter give identical members: set scene.jitter > 0 "
+                "(in l0, e.g. scene.jitter=0.01)"
+            )
+        cfgs = [
+            member_config(cfg, h, capacity, seed)
+            for h, seed in zip(heights, seeds, strict=True)
+        ]
         dt = shared_step(cfgs)
         sims = [Simulation.from_config(c, dt=dt) for c in cfgs]
         for s in sims:

@@ -47,6 +47,15 @@ guarded square root at zero (|F_h|, |omega|) reaches a gradient; the deck's
 particles are placed each step from its centre of mass and offsets, which
 carry the design's gradient.
 
+Ensembles. ``prepare_ensemble`` pre-runs B starts (reservoir heights and
+jitter seeds of the fluid's start) as one ``batch.WaveBatch``; its
+``Setup`` is ``batched``: one design applied to every member, the members
+stepped as one ``vmap``ped batch, and the objective the ensemble mean of the
+members' objectives (each member's in ``aux``). Averaging smooths the
+objective as 1/sqrt(B); the pathwise derivative, exact for the rollout,
+follows the slope of the averaged objective only over the first few hundred
+steps of an impact (docs/design.md).
+
 Typical use::
 
     case = prepare(cfg, t_start)            # host: pre-run to just before impact
@@ -306,6 +315,7 @@ class Trace:
     error: () int32 ``Error`` flags of the run.  overflow: () bool, the
     neighbour list ran out of room (the run must be repeated with more).
     weight: () M g of the deck, N.  start_load: (3,) the load filter's start.
+    dt: () the time step, s.
     """
 
     force: Array
@@ -313,6 +323,7 @@ class Trace:
     overflow: Array
     weight: Array
     start_load: Array
+    dt: Array
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -326,7 +337,12 @@ class Setup:
     within it: reverse mode stores one state per chunk and per step of one
     chunk, and one step's residuals; the default), "chunk" (each chunk
     only: it stores all residuals of one chunk, about 20 MB per step at 2400
-    particles) or "none".
+    particles) or "none". batched: the start (params0, state0, nbr0) is an
+    ensemble, stacked on a leading member axis (``prepare_ensemble``): the
+    members step as one ``vmap``ped batch, their list rebuilt for all
+    together when any member's particles moved 0.6 skin/2 (as
+    ``batch.WaveBatch`` does; under ``vmap`` the step's own conditional
+    rebuild would run in every step).
     """
 
     family: DesignFamily
@@ -335,6 +351,7 @@ class Setup:
     n_steps: int
     chunk_steps: int
     remat: str = "step"
+    batched: bool = False
 
     def __post_init__(self):
         if self.n_steps % self.chunk_steps:
@@ -349,7 +366,13 @@ class Setup:
     @classmethod
     def of(cls, case: Case, n_steps: int, chunk_steps: int, remat: str = "step"):
         return cls(
-            case.family, case.static, case.neighbours, n_steps, chunk_steps, remat
+            case.family,
+            case.static,
+            case.neighbours,
+            n_steps,
+            chunk_steps,
+            remat,
+            batched=case.members > 0,
         )
 
     @property
@@ -386,29 +409,38 @@ def rollout(
     list rebuilt from detached positions at each chunk's start, chunks and
     steps checkpointed as ``setup.remat`` says). nbr0: a neighbour list
     allocated for ``state0`` (its capacity is kept). Differentiable in
-    ``design`` and in ``params0``."""
+    ``design`` and in ``params0``. With ``setup.batched`` every argument
+    but the design has a leading member axis B, and so has every field of
+    the ``Trace`` (force (B, T, 3))."""
     from .rollout import make_chunk
 
-    fam, k = setup.family, setup.family.body
+    fam, k, batched = setup.family, setup.family.body, setup.batched
     chunk = make_chunk(
-        fluid.make_step(setup.static, setup.neighbours, detach_list=True),
+        fluid.make_step(
+            setup.static, setup.neighbours, update_list=not batched, detach_list=True
+        ),
         setup.neighbours,
         setup.n_chunks,
         setup.chunk_steps,
-        record_step=lambda s: s.force[k],
+        record_step=lambda s: s.force[..., k, :],
         after_step=_detach_bookkeeping,
+        rebuild="moved" if batched else "frame",
         remat=REMATS[setup.remat],
+        batched=batched,
         detach_list=True,
     )
-    params, state = fam.apply(design, params0, state0)
-    start = state.bearings.load[k]
+    apply = jax.vmap(fam.apply, in_axes=(None, 0, 0)) if batched else fam.apply
+    params, state = apply(design, params0, state0)
+    start = state.bearings.load[..., k, :]
     state, nbr, out = chunk(params, state, nbr0)
+    force = out["steps"].reshape(setup.n_steps, *start.shape)
     return Trace(
-        force=out["steps"].reshape(setup.n_steps, 3),
+        force=jnp.moveaxis(force, 0, -2),
         error=state.error,
         overflow=nbr.did_buffer_overflow != 0,
-        weight=params.bodies.mass[k] * fam.g,
+        weight=params.bodies.mass[..., k] * fam.g,
         start_load=start,
+        dt=params.dt,
     )
 
 
@@ -446,6 +478,14 @@ class Objective:
     signal: str = "raw"
     alpha: float = 1.0
     skip: int = 0
+    quasi_steady: float = 0.25
+
+    def __post_init__(self):
+        if not 0 < self.quasi_steady <= 1:
+            raise ValueError(
+                f"Objective.quasi_steady is the last fraction of the steps, in (0, 1]; "
+                f"got {self.quasi_steady}"
+            )
 
 
 def objectives(
@@ -458,7 +498,10 @@ def objectives(
     hard maximum. F_d = capacity * weight; margin, smooth_margin: peak F_v -
     F_d (positive: the bearings fail). smooth_peak_horizontal and
     peak_horizontal: of |F_h|, the smooth one of sqrt(|F_h|^2 + e^2) - e with
-    e = 0.01 W, whose gradient at F_h = 0 is finite. mean_uplift: mean F_v."""
+    e = 0.01 W, whose gradient at F_h = 0 is finite. mean_uplift: mean F_v.
+    uplift_impulse: the time integral of the fluid's vertical push F_v + M g
+    over the steps, N s (per metre in 2D). quasi_steady_uplift: mean F_v over
+    the last ``obj.quasi_steady`` of the steps."""
     f = trace.force
     if obj.signal == "filtered":
         f = low_pass(f, obj.alpha, trace.start_load)
@@ -481,6 +524,10 @@ def objectives(
         "smooth_peak_horizontal": smooth_max(fh_smooth, temp),
         "peak_horizontal": jnp.sqrt(jnp.max(fh2)),
         "mean_uplift": jnp.mean(fv),
+        "uplift_impulse": jnp.sum(fv + trace.weight) * trace.dt,
+        "quasi_steady_uplift": jnp.mean(
+            fv[-max(1, round(obj.quasi_steady * len(fv))) :]
+        ),
     }
 
 
@@ -494,10 +541,21 @@ def objective(
     name: str = "smooth_peak_uplift",
 ) -> tuple[Array, dict[str, Array]]:
     """(objectives[name], (all objectives, error flags, overflow)) of the
-    rollout of ``design``: the function to differentiate (``has_aux``)."""
+    rollout of ``design``: the function to differentiate (``has_aux``).
+    With ``setup.batched`` the value is the ensemble mean of the members'
+    objectives[name] and aux holds each member's objectives ((B,) each),
+    error flags and overflow bits; aux["ensemble_mean"] the mean of every
+    objective."""
     trace = rollout(design, params0, state0, nbr0, setup)
-    out = objectives(trace, obj, setup.family.weight, setup.family.dim)
-    aux = dict(out, error=trace.error, overflow=trace.overflow)
+
+    def of(t):
+        return objectives(t, obj, setup.family.weight, setup.family.dim)
+
+    out = jax.vmap(of)(trace) if setup.batched else of(trace)
+    aux = dict(out, error=trace.error, overflow=jnp.any(trace.overflow))
+    if setup.batched:
+        aux["ensemble_mean"] = {key: jnp.mean(v) for key, v in out.items()}
+        return aux["ensemble_mean"][name], aux
     return out[name], aux
 
 
@@ -551,7 +609,9 @@ class Case:
     neighbour list for it.  family: the deck's design family.  default: the
     lattice design.  static, neighbours: the run's ``Static`` and neighbour
     search.  alpha: the bearings' filter weight per step
-    (``bridge.filter_time``).
+    (``bridge.filter_time``).  members: 0 for one start; B for an ensemble
+    (``prepare_ensemble``: params, state and nbr stacked on a leading axis
+    of B members, sim the ``batch.WaveBatch`` that pre-ran them).
     """
 
     cfg: Config
@@ -563,6 +623,7 @@ class Case:
     static: Static
     neighbours: Neighbours
     alpha: float
+    members: int = 0
 
     @property
     def default(self) -> Design:
@@ -574,10 +635,39 @@ class Case:
         functions ``value_and_grad``, ``forward`` and ``directional`` make."""
         return self.params, self.state, self.nbr
 
+    def member(self, b: int) -> Case:
+        """Member ``b`` of an ensemble as a case of one start (the same
+        static layout and list capacity)."""
+        from .batch import unstack
+
+        if not self.members:
+            raise ValueError("member() is for an ensemble (prepare_ensemble)")
+        if not 0 <= b < self.members:
+            raise ValueError(f"member {b} of an ensemble of {self.members}")
+        params, state, nbr = (unstack(t, b) for t in self.start)
+        return dataclasses.replace(self, params=params, state=state, nbr=nbr, members=0)
+
+    def members_of(self, picked) -> Case:
+        """The ensemble of the members ``picked`` (indices) of this one."""
+        if not self.members:
+            raise ValueError("members_of() is for an ensemble (prepare_ensemble)")
+        rows = np.asarray(picked, int)
+        if rows.size == 0 or rows.min() < 0 or rows.max() >= self.members:
+            raise ValueError(
+                f"members {rows.tolist()} of an ensemble of {self.members}"
+            )
+        params, state, nbr = (jax.tree.map(lambda a: a[rows], t) for t in self.start)
+        return dataclasses.replace(
+            self, params=params, state=state, nbr=nbr, members=len(rows)
+        )
+
     def as_dtype(self, dtype) -> Case:
         """The same case with particle fields (x, v, p, n) and the fluid's
         params in ``dtype`` and a neighbour list allocated for them."""
         from .build import replace_dtype
+
+        if self.members:
+            raise ValueError("as_dtype() takes a case of one start: use member(b)")
 
         params, state = replace_dtype(self.params, self.state, dtype)
         nbr = self.neighbours.allocate(
@@ -606,4 +696,40 @@ def prepare(cfg: Config, t_start: float = 0.0, extra_capacity: int = 8) -> Case:
     alpha = float(sim.params.bearings.alpha)
     return Case(
         cfg, sim, sim.params, sim.state, nbr, family, sim.static, sim.neighbours, alpha
+    )
+
+
+def prepare_ensemble(
+    cfg: Config, heights, seeds=None, t_start: float = 0.0, extra_capacity: int = 8
+) -> Case:
+    """An ensemble of starts for design studies (host side): one member per
+    reservoir height in ``heights`` (m), each with its own jitter of the
+    fluid's start when ``seeds`` (one per member, ``scene.seed``; needs
+    ``scene.jitter`` > 0) are given, built, padded and stacked by
+    ``batch.WaveBatch`` (each member its own c (10); one shared dt) and
+    run together, deck held at the lattice design, to ``t_start`` s.
+    ``Setup.of`` the returned case makes batched rollouts, whose objective is
+    the ensemble mean."""
+    from .batch import WaveBatch, unstack
+
+    b = dataclasses.replace(cfg.bridge, bearing_capacity=math.inf)
+    cfg = dataclasses.replace(cfg, bridge=b)
+    wb = WaveBatch.build(cfg, heights, seeds=seeds, extra_capacity=extra_capacity)
+    family = DesignFamily.of(
+        cfg, wb.static, unstack(wb.params, 0), unstack(wb.states, 0)
+    )
+    n_pre = int(round(t_start / wb.dt))
+    if n_pre:
+        wb.run(n_pre, chunk_steps=min(n_pre, 200))
+    return Case(
+        cfg,
+        wb,
+        wb.params,
+        wb.states,
+        wb.nbr,
+        family,
+        wb.static,
+        wb.neighbours,
+        float(np.asarray(wb.params.bearings.alpha)[0]),
+        members=wb.size,
     )

@@ -174,6 +174,33 @@ def test_objectives_bound_the_peak_and_filter_as_the_bearings_do():
         D.Setup(None, None, None, 100, 30)
 
 
+def test_impulse_and_quasi_steady_uplift_of_a_made_up_history():
+    """A push of 10 N/m for the first 40 of 100 steps (dt = 1 ms) on a
+    deck of weight 39.24 N/m, then 2 N/m: impulse 0.4 + 0.12 N s/m, the
+    quasi-steady uplift (last quarter) 2 - 39.24 N/m."""
+    w, dt = 39.24, 1e-3
+    push = np.where(np.arange(100) < 40, 10.0, 2.0)
+    force = np.zeros((100, 3))
+    force[:, 1] = push - w
+    trace = D.Trace(
+        force=jnp.asarray(force),
+        error=jnp.asarray(0),
+        overflow=jnp.asarray(False),
+        weight=jnp.asarray(w),
+        start_load=jnp.asarray([0.0, -w, 0.0]),
+        dt=jnp.asarray(dt),
+    )
+    out = D.objectives(trace, D.Objective(), w)
+    assert float(out["uplift_impulse"]) == pytest.approx(0.52, rel=1e-12)
+    assert float(out["quasi_steady_uplift"]) == pytest.approx(2.0 - w, rel=1e-12)
+    half = D.objectives(trace, D.Objective(quasi_steady=0.7), w)
+    assert float(half["quasi_steady_uplift"]) == pytest.approx(
+        (10 * 10 + 60 * 2) / 70 - w, rel=1e-12
+    )
+    with pytest.raises(ValueError, match="quasi_steady"):
+        D.Objective(quasi_steady=0.0)
+
+
 def _fd(fwd, case, name, h):
     d0 = case.default
     plus = d0.replace(**{name: getattr(d0, name) + h})
