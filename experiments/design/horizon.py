@@ -72,6 +72,7 @@ def main() -> None:
         plus, minus = np.asarray(hist(design(h))), np.asarray(hist(design(-h)))
         diffs[h] = (plus, minus)
     temp = E.OBJ.temperature * case.family.weight
+    dt = float(np.asarray(case.params.dt)[0])
     windows = list(range(100, args.steps + 1, 100))
     rows = []
 
@@ -87,6 +88,14 @@ def main() -> None:
             fd = (j(plus, n) - j(minus, n)) / (2 * h)
             row[f"fd_{h:g}"] = fd
             row[f"rel_{h:g}"] = abs(fd - ad) / max(abs(ad), 1e-30)
+        # the impulse of the push over the first n steps (M g is fixed)
+        row["ad_impulse"] = float(np.mean(tangent[:, :n].sum(axis=1)) * dt)
+        for h, (plus, minus) in diffs.items():
+            fd = float(np.mean((plus[:, :n] - minus[:, :n]).sum(axis=1)) * dt / (2 * h))
+            row[f"fd_impulse_{h:g}"] = fd
+            row[f"rel_impulse_{h:g}"] = abs(fd - row["ad_impulse"]) / max(
+                abs(row["ad_impulse"]), 1e-30
+            )
         rows.append(row)
     growth = np.median(np.abs(tangent), axis=0)
     fd_growth = {
@@ -133,6 +142,24 @@ def table(out: dict) -> str:
     for r in out["windows"]:
         cells = [f"{r[f'fd_{h}']:.4g} | {100 * r[f'rel_{h}']:.0f} %" for h in hs]
         lines.append(f"| {r['steps']} | {r['ad']:.4g} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "The same for the ensemble-mean uplift impulse over the first n steps, "
+        "N s/m per m:",
+        "",
+        lines[4],
+        lines[5],
+    ]
+    for r in out["windows"]:
+        if "ad_impulse" not in r:
+            break
+        cells = [
+            f"{r[f'fd_impulse_{h}']:.4g} | {100 * r[f'rel_impulse_{h}']:.0f} %"
+            for h in hs
+        ]
+        lines.append(
+            f"| {r['steps']} | {r['ad_impulse']:.4g} | " + " | ".join(cells) + " |"
+        )
     t = out["timing_s"]
     lines += [
         "",
