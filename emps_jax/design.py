@@ -543,9 +543,9 @@ def objective(
     """(objectives[name], (all objectives, error flags, overflow)) of the
     rollout of ``design``: the function to differentiate (``has_aux``).
     With ``setup.batched`` the value is the ensemble mean of the members'
-    objectives[name] and aux holds each member's objectives ((B,) each),
-    error flags and overflow bits; aux["ensemble_mean"] the mean of every
-    objective."""
+    objectives[name] and aux holds each member's objectives and error
+    flags ((B,) each), overflow that of any member, and
+    aux["ensemble_mean"] the mean of every objective."""
     trace = rollout(design, params0, state0, nbr0, setup)
 
     def of(t):

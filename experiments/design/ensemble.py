@@ -107,9 +107,10 @@ def main() -> None:
     case = D.prepare_ensemble(cfg, heights, seeds * len(HEIGHTS), t_start=T_START)
     t_pre = time.perf_counter() - t0
     design, direction = lever(case)
+    starts = [case.member(b).state for b in range(case.members)]
     gaps = [
-        case.family.fluid_gap(design(dz), case.member(b).state)
-        for b in range(case.members)
+        case.family.fluid_gap(design(dz), state)
+        for state in starts
         for dz in (SCAN[0], SCAN[-1])
     ]
     print(
