@@ -131,7 +131,31 @@ def superstructure(cfg: Config) -> list[Block]:
         left = _centred(xc, b.web_layers, 0.5 * (x0 + x1), l0)
         boxes.append(box(left, left + web, z_flange, z_slab))
         boxes.append(box(left - wing, left + web + wing, z_s, z_flange))
+    for lo, hi in fairing_cells(cfg):
+        boxes.append(box(lo[0], hi[0], lo[1], hi[1]))
     return boxes
+
+
+def fairing_cells(cfg: Config) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+    """((x_lo, z_lo), (x_hi, z_hi)) of the fairing's lattice cells, one per
+    layer from the soffit to the slab's underside, each at the cell nearest
+    the plate x = x_edge + (z_slab - z) * fairing_run (x_edge: the deck's
+    offshore edge, the first cell inside it); [] without a fairing. The
+    superstructure is the union of its boxes, so a cell that a girder
+    already holds adds nothing."""
+    b, l0 = cfg.bridge, cfg.numerics.l0
+    if not b.fairing:
+        return []
+    z_s = soffit(b, l0)
+    z_slab = z_s + face(b.girder_depth, l0)
+    x_edge = face(b.x, l0)
+    out = []
+    for j in range(round((z_slab - z_s) / l0)):
+        z = z_s + (j + 0.5) * l0
+        x = x_edge + 0.5 * l0 + (z_slab - z) * b.fairing_run
+        lo = x_edge + math.floor((x - x_edge) / l0) * l0
+        out.append(((lo, z_s + j * l0), (lo + l0, z_s + (j + 1) * l0)))
+    return out
 
 
 def piers(cfg: Config) -> list[Block]:
@@ -289,6 +313,13 @@ def validate(cfg: Config) -> None:
         raise ConfigError(
             f"the deck top at {top:.4g} m is above the tank ({s.tank[-1]} m), "
             "where no particles are placed: raise scene.tank[-1] or lower bridge.clearance"
+        )
+    reach = b.fairing_run * b.girder_depth
+    if b.fairing and not 0 <= reach <= b.overhang - 0.5 * b.flange_width + 1e-12:
+        raise ConfigError(
+            f"bridge.fairing_run = {b.fairing_run} puts the fairing's foot {reach:.4g} m "
+            f"in from the deck edge, outside [0, overhang - flange_width / 2 = "
+            f"{b.overhang - 0.5 * b.flange_width:.4g} m]: lower it or widen bridge.overhang"
         )
     if b.deck_width - 2 * b.overhang < b.girders * b.web_layers * l0 and b.girders > 1:
         raise ConfigError(

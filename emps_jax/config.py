@@ -150,6 +150,12 @@ class Bridge:
     flange_layers: int = 1  # bottom-flange thickness, particle layers
     web_layers: int = 1  # web thickness, particle layers
     overhang: float = 0.02  # deck edge to the outer girder's web centre
+    # a plate from the slab's offshore edge down to the soffit level, one
+    # particle per layer (a fairing: the overhang's chamber closed or shaded)
+    fairing: bool = False
+    # its horizontal run per unit drop: 0 a vertical fascia at the edge, up to
+    # (overhang - flange_width / 2) / girder_depth, where it meets the flange
+    fairing_run: float = 0.0
     clearance: float = 0.04  # girder soffit above still water (or the bed if dry)
     mass_per_length: float = 4.0  # kg per m of bridge length (slab, girders, pavement)
     # along the bridge axis (3D)

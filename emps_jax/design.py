@@ -14,7 +14,23 @@ configuration) are kept, with their count and masses, and moved smoothly
   flange keeps its thickness, the slab rides on the webs);
 * each girder's web and flange move horizontally with the overhang (the
   outer girders ``overhang`` in from the deck edges, the rest evenly between,
-  as in ``bridge.girder_centres``).
+  as in ``bridge.girder_centres``; at the fixed deck width this is also the
+  girder spacing);
+* the fairing's particles (``bridge.fairing``: one per layer from the
+  soffit to the slab's offshore edge) stretch with the girder depth and
+  slide horizontally along their layer with the fairing's run, so that they
+  stay on the plate from the edge to its foot;
+* with a cross-slope the slab's particles rise or fall linearly with their
+  distance from the deck's centre line, and each girder (kept vertical)
+  with the slab above its web, so that the road level stays at the centre
+  line (a shear of the section, not a rotation: the slab's particle spacing
+  grows by sqrt(1 + s^2), 2e-4 at 2 %).
+
+Designs outside the family (a web squeezed or stretched past what its
+particles can span, girders that touch, a deck past the bed, a slope beyond
+a road's) are refused by ``DesignFamily.check`` on the host, naming the
+parameter, its value and its bounds; optimisation loops project onto
+``DesignFamily.bounds`` so that no iterate is refused.
 
 At the lattice design's own parameters the particles are exactly those of
 ``scene.build``. The superstructure's mass is held by construction (each
@@ -81,22 +97,38 @@ from .neighbours import NeighborList, Neighbours
 from .params import Params, Static
 from .state import State, Tag
 
-SLAB, WEB, FLANGE = 0, 1, 2
+SLAB, WEB, FLANGE, FAIRING = 0, 1, 2, 3
+# the web's particle spacing a design may scale by (``DesignFamily.check``):
+# squeezed below half they pile up, stretched past 1.5 l0 fluid squeezes
+# between them
+WEB_STRETCH = (0.5, 1.5)
+MAX_CROSS_SLOPE = 0.1  # rise per run: past a road's superelevation (8-10 %)
 
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Design:
-    """Geometry parameters of a girder section, m (each a () array or float).
+    """Geometry parameters of a girder section (each a () array or float).
 
-    girder_depth: soffit to the slab's underside (web plus bottom flange).
-    clearance: soffit above still water.
-    overhang: deck edge to the outer girders' web centres.
+    girder_depth: soffit to the slab's underside (web plus bottom flange), m.
+    clearance: soffit above still water, m (at the deck's centre line when
+    the deck is sloped).
+    overhang: deck edge to the outer girders' web centres, m. The deck width
+    is fixed, so this lever also sets the girder spacing,
+    (width - 2 overhang) / (girders - 1) (``DesignFamily.spacing``).
+    cross_slope: the deck's cross-fall, rise per run (0.02 = 2 %), positive
+    when the offshore (upstream, -x) edge is the higher; the road level is
+    held at the centre line, the girders stay vertical under the slab.
+    fairing_run: the fairing plate's horizontal run per unit drop from the
+    slab's offshore edge (``bridge.fairing``; 0: a vertical fascia); its
+    foot is girder_depth * fairing_run in from the edge.
     """
 
     girder_depth: Array
     clearance: Array
     overhang: Array
+    cross_slope: Array = 0.0
+    fairing_run: Array = 0.0
 
     def astype(self, dtype) -> Design:
         return jax.tree.map(lambda a: jnp.asarray(a, dtype), self)
@@ -127,7 +159,12 @@ class DesignFamily:
     z_soffit, z_flange, z_slab: heights of the soffit, the flange top and the
     slab's underside in the lattice design, m.  default: the lattice design's
     parameters.  n_girders: girder count.  mass: (M,) particle masses, kg.
-    still_water: m.  l0: m.  dim: 2 or 3.  g: m/s^2.
+    still_water: m.  l0: m.  dim: 2 or 3.  g: m/s^2.  x_centre: the deck's
+    centre line, m.  anchor: (M,) x of the vertical each particle hangs on in
+    the lattice design (its own x on the slab, its girder's web centre
+    below; the slab's edge for the fairing), m.  width: deck width, m.
+    flange_width: bottom-flange width, m.  has_fairing: the lattice design
+    has a fairing (``bridge.fairing``).
     """
 
     body: int
@@ -146,6 +183,11 @@ class DesignFamily:
     l0: float
     dim: int
     g: float
+    x_centre: float
+    anchor: np.ndarray
+    width: float
+    flange_width: float
+    has_fairing: bool = False
 
     @classmethod
     def of(
@@ -166,18 +208,30 @@ class DesignFamily:
         z_sl = z_s + bridge.face(b.girder_depth, l0)
         z = x0[:, -1]
         part = np.where(z > z_sl, SLAB, np.where(z < z_fl, FLANGE, WEB))
-        boxes = bridge.superstructure(cfg)[1:]  # (web, flange) per girder
+        boxes = bridge.superstructure(cfg)[1 : 1 + 2 * b.girders]  # web, flange
         girder = np.full(len(x0), -1)
         for k in range(len(boxes) // 2):
             flange = boxes[2 * k + 1]
             inside = (x0[:, 0] > flange.min[0]) & (x0[:, 0] < flange.max[0])
             girder[inside & (part != SLAB)] = k
-        if np.any((part != SLAB) & (girder < 0)):
+        for lo_, hi_ in bridge.fairing_cells(cfg):
+            xz = x0[:, [0, -1]]  # the section's plane (3D: every y)
+            inside = np.all((xz > np.asarray(lo_)) & (xz < np.asarray(hi_)), axis=1)
+            part[inside & (girder < 0) & (part != SLAB)] = FAIRING
+        if np.any((part != SLAB) & (part != FAIRING) & (girder < 0)):
             raise ValueError("a girder particle lies outside every girder box")
+        slab_x = x0[part == SLAB, 0]
+        lo, hi = slab_x.min() - 0.5 * l0, slab_x.max() + 0.5 * l0
+        anchor = x0[:, 0].copy()
+        for k in range(len(boxes) // 2):
+            anchor[girder == k] = x0[(girder == k) & (part == WEB), 0].mean()
+        anchor[part == FAIRING] = lo + 0.5 * l0  # it hangs from the slab's edge
+        flange_x = x0[(girder == 0) & (part == FLANGE), 0]
         default = Design(
             girder_depth=z_sl - z_s,
             clearance=z_s - b.still_water,
             overhang=float(b.overhang),
+            fairing_run=float(b.fairing_run) if b.fairing else 0.0,
         )
         return cls(
             body=body,
@@ -196,6 +250,11 @@ class DesignFamily:
             l0=l0,
             dim=dim,
             g=cfg.physics.g,
+            x_centre=0.5 * (lo + hi),
+            anchor=anchor,
+            width=hi - lo,
+            flange_width=float(np.ptp(flange_x)) + l0,
+            has_fairing=bool(np.any(part == FAIRING)),
         )
 
     @property
@@ -218,21 +277,116 @@ class DesignFamily:
         stretch = (design.girder_depth - self.flange) / (d0.girder_depth - self.flange)
         z_web = self.z_flange + shift + (z - self.z_flange) * stretch
         part = jnp.asarray(self.part)
+        depth_ratio = design.girder_depth / d0.girder_depth
+        z_fairing = self.z_soffit + shift + (z - self.z_soffit) * depth_ratio
         z_new = jnp.where(
             part == FLANGE,
             z + shift,
             jnp.where(
-                part == WEB, z_web, z + shift + design.girder_depth - d0.girder_depth
+                part == WEB,
+                z_web,
+                jnp.where(
+                    part == FAIRING,
+                    z_fairing,
+                    z + shift + design.girder_depth - d0.girder_depth,
+                ),
             ),
         )
+        # the fairing's particles stay on the plate: their run below the slab
+        below0 = self.z_slab - z
+        slide = below0 * (depth_ratio * design.fairing_run - d0.fairing_run)
         g = jnp.asarray(self.girder)
         if self.n_girders > 1:
             lever = 1.0 - 2.0 * g / (self.n_girders - 1)  # +1 upstream, -1 downstream
         else:
             lever = jnp.zeros_like(g, x0.dtype)
         dx = jnp.where(g >= 0, lever * (design.overhang - d0.overhang), 0.0)
+        anchor = jnp.asarray(self.anchor, x0.dtype) + dx
+        dx = dx + jnp.where(part == FAIRING, slide, 0.0)
+        z_new = z_new + design.cross_slope * (self.x_centre - anchor)
         out = x0.at[:, -1].set(z_new)
         return out.at[:, 0].add(dx)
+
+    def spacing(self, design: Design) -> float:
+        """Centre-to-centre girder spacing of ``design``, m (0 for one
+        girder): the deck width less both overhangs, evenly shared."""
+        if self.n_girders < 2:
+            return 0.0
+        return (self.width - 2.0 * float(design.overhang)) / (self.n_girders - 1)
+
+    def bounds(self) -> dict[str, tuple[float, float]]:
+        """(low, high) of each parameter that ``check`` accepts (the others
+        limits of ``check`` come from combinations: see there)."""
+        d0, l0, fl = self.default, self.l0, self.flange
+        web0 = float(d0.girder_depth) - fl
+        lowest = max(fl + WEB_STRETCH[0] * web0, fl + l0)
+        spacing_min = self.flange_width + l0
+        out = {
+            "girder_depth": (lowest, fl + WEB_STRETCH[1] * web0),
+            "clearance": (2.0 * l0 - self.still_water, math.inf),
+            "overhang": (0.5 * self.flange_width, 0.5 * self.width),
+            "cross_slope": (-MAX_CROSS_SLOPE, MAX_CROSS_SLOPE),
+            # a plate steeper than 45 degrees keeps its particles within
+            # sqrt(2) l0 of each other
+            "fairing_run": (0.0, 1.0) if self.has_fairing else (0.0, 0.0),
+        }
+        if self.n_girders > 1:
+            hi = 0.5 * (self.width - (self.n_girders - 1) * spacing_min)
+            out["overhang"] = (out["overhang"][0], hi)
+        return out
+
+    def fairing_reach(self, design: Design):
+        """(how far in from the deck edge the fairing's foot is, the most it
+        may be before it meets the first girder's flange), m."""
+        foot = design.girder_depth * design.fairing_run
+        return foot, design.overhang - 0.5 * self.flange_width
+
+    def check(self, design: Design) -> Design:
+        """``design`` if the family can build it (host side, concrete
+        values), else a ``ValueError`` that names the parameter, its value
+        and the bounds (``bounds``): the web's particles stretched or
+        squeezed by more than ``WEB_STRETCH`` (rebuild the lattice design at
+        the new depth instead), the soffit less than 2 l0 above the bed,
+        girders closer than a flange width plus l0 or a flange past the deck
+        edge, a cross-slope steeper than ``MAX_CROSS_SLOPE``, a fairing run
+        past 1 (45 degrees), a fairing whose foot reaches into the first
+        girder, or one on a lattice design without a fairing."""
+        why = {
+            "girder_depth": "a web stretched or squeezed past what its particles "
+            "span (rebuild the lattice at the new bridge.girder_depth)",
+            "clearance": "the soffit within 2 l0 of the bed",
+            "overhang": "a flange past the deck edge or girders closer than a "
+            "flange width plus l0",
+            "cross_slope": "steeper than a road's superelevation",
+            "fairing_run": "flatter than 45 degrees"
+            if self.has_fairing
+            else "the lattice design has no fairing (set bridge.fairing = true)",
+        }
+        for key, (lo, hi) in self.bounds().items():
+            v = float(getattr(design, key))
+            if not lo - 1e-12 <= v <= hi + 1e-12:
+                raise ValueError(
+                    f"design {key} = {v:.6g} is outside the family's "
+                    f"[{lo:.6g}, {hi:.6g}]: {why[key]}; move it inside"
+                )
+        foot, room = (float(v) for v in self.fairing_reach(design))
+        if self.has_fairing and foot > room + 1e-12:
+            raise ValueError(
+                f"design fairing_run = {float(design.fairing_run):.6g} puts the "
+                f"fairing's foot {foot:.4g} m in from the deck edge, past the first "
+                f"girder's flange at {room:.4g} m: lower fairing_run or girder_depth, "
+                "or widen the overhang"
+            )
+        return design
+
+    def project(self, design: Design) -> Design:
+        """``design`` clipped into ``bounds`` (for optimisation loops)."""
+        b = self.bounds()
+        d = design.replace(
+            **{k: jnp.clip(getattr(design, k), lo, hi) for k, (lo, hi) in b.items()}
+        )
+        foot, room = self.fairing_reach(d)
+        return d.replace(fairing_run=jnp.minimum(d.fairing_run, room / d.girder_depth))
 
     def mass_properties(self, design: Design):
         """(total kg, com (3,) m, inertia (3, 3) kg m^2) of ``design``."""
@@ -342,7 +496,13 @@ class Setup:
     members step as one ``vmap``ped batch, their list rebuilt for all
     together when any member's particles moved 0.6 skin/2 (as
     ``batch.WaveBatch`` does; under ``vmap`` the step's own conditional
-    rebuild would run in every step).
+    rebuild would run in every step). truncate: 0 for the exact gradient;
+    K > 0 cuts the fluid's tangent every K steps (``lax.stop_gradient`` on
+    the fluid particles' fields: truncated backpropagation), so that the
+    derivative is the response of the force to the design through at most
+    K steps of the flow's memory: biased, but free of the exponential
+    growth of the chaotic flow's tangent (docs/design.md). The values are
+    unchanged.
     """
 
     family: DesignFamily
@@ -352,8 +512,11 @@ class Setup:
     chunk_steps: int
     remat: str = "step"
     batched: bool = False
+    truncate: int = 0
 
     def __post_init__(self):
+        if self.truncate < 0:
+            raise ValueError(f"truncate must be >= 0 steps, got {self.truncate}")
         if self.n_steps % self.chunk_steps:
             raise ValueError(
                 f"n_steps = {self.n_steps} is not a multiple of chunk_steps = {self.chunk_steps}"
@@ -364,7 +527,14 @@ class Setup:
             )
 
     @classmethod
-    def of(cls, case: Case, n_steps: int, chunk_steps: int, remat: str = "step"):
+    def of(
+        cls,
+        case: Case,
+        n_steps: int,
+        chunk_steps: int,
+        remat: str = "step",
+        truncate: int = 0,
+    ):
         return cls(
             case.family,
             case.static,
@@ -373,6 +543,7 @@ class Setup:
             chunk_steps,
             remat,
             batched=case.members > 0,
+            truncate=truncate,
         )
 
     @property
@@ -401,6 +572,44 @@ def _detach_bookkeeping(params: Params, state: State) -> State:
     )
 
 
+def _after_step(truncate: int) -> Callable:
+    """The design rollout's after_step: the held deck's bookkeeping detached,
+    and with ``truncate`` the fluid's tangent cut every ``truncate`` steps."""
+    if not truncate:
+        return _detach_bookkeeping
+    cut = _cut_fluid_tangent(truncate)
+    return lambda params, state: cut(params, _detach_bookkeeping(params, state))
+
+
+def _cut_fluid_tangent(every: int) -> Callable:
+    """after_step(params, state): the fluid particles' fields detached in
+    the steps that are multiples of ``every`` (values unchanged); works on
+    one state or a stack of members."""
+
+    def cut(params: Params, state: State) -> State:
+        pt = state.particles
+        now = jnp.expand_dims(state.step % every == 0, -1)
+        rows = (pt.tag == Tag.FLUID) & now
+
+        def detach(a):
+            if a is None:
+                return None
+            mask = rows.reshape(rows.shape + (1,) * (a.ndim - rows.ndim))
+            return jnp.where(mask, lax.stop_gradient(a), a)
+
+        return state.replace(
+            particles=pt.replace(
+                x=detach(pt.x),
+                v=detach(pt.v),
+                p=detach(pt.p),
+                n=detach(pt.n),
+                diffused=detach(pt.diffused),
+            )
+        )
+
+    return cut
+
+
 def rollout(
     design: Design, params0: Params, state0: State, nbr0: NeighborList, setup: Setup
 ) -> Trace:
@@ -423,7 +632,7 @@ def rollout(
         setup.n_chunks,
         setup.chunk_steps,
         record_step=lambda s: s.force[..., k, :],
-        after_step=_detach_bookkeeping,
+        after_step=_after_step(setup.truncate),
         rebuild="moved" if batched else "frame",
         remat=REMATS[setup.remat],
         batched=batched,

@@ -109,8 +109,9 @@ def test_geometry_map_is_smooth_and_mass_properties_match_numpy(family_case):
     d1 = d0.replace(girder_depth=0.035, clearance=0.043, overhang=0.018)
     jac = jax.jacfwd(fam.positions)
     j0, j1 = jac(d0), jac(d1)
-    for k in D.FIELDS:  # affine: the same Jacobian everywhere
-        np.testing.assert_allclose(getattr(j0, k), getattr(j1, k), atol=1e-12)
+    for k in D.FIELDS:  # affine at zero slope: the same Jacobian everywhere
+        if k != "cross_slope":  # (its lever arm moves with the overhang)
+            np.testing.assert_allclose(getattr(j0, k), getattr(j1, k), atol=1e-12)
     assert np.all(np.isfinite(np.asarray(j0.girder_depth)))
     # the slab rides on the webs; the flange does not stretch
     dz = np.asarray(j0.girder_depth)[:, 1]
@@ -145,6 +146,85 @@ def test_geometry_map_is_smooth_and_mass_properties_match_numpy(family_case):
     rows = np.asarray(family_case.static.body_rows)[fam.rows]
     np.testing.assert_array_equal(rows, fam.particle_rows)
     np.testing.assert_allclose(np.asarray(st.particles.x)[rows], x1, atol=1e-15)
+
+
+def test_cross_slope_tilts_the_slab_and_hangs_the_girders_under_it(family_case):
+    fam, d0 = family_case.family, family_case.default
+    s = 0.04
+    x0 = np.asarray(fam.positions(d0))
+    x1 = np.asarray(fam.positions(d0.replace(cross_slope=s, overhang=0.024)))
+    slab = fam.part == D.SLAB
+    np.testing.assert_array_equal(x1[slab, 0], x0[slab, 0])
+    # the slab is a straight line of slope -s through the road level at the
+    # centre line, the offshore (low x) edge the higher
+    coef = np.polyfit(x1[slab, 0], x1[slab, 1], 1)
+    assert coef[0] == pytest.approx(-s, rel=1e-12)
+    assert np.polyval(coef, fam.x_centre) == pytest.approx(x0[slab, 1][0], abs=1e-14)
+    # each girder moves rigidly and vertically, by the slab's rise at its web
+    for k in range(fam.n_girders):
+        web = (fam.girder == k) & (fam.part == D.WEB)
+        dz = (
+            x1[fam.girder == k, 1]
+            - np.asarray(fam.positions(d0.replace(overhang=0.024)))[fam.girder == k, 1]
+        )
+        np.testing.assert_allclose(dz, dz[0], atol=1e-15)
+        assert dz[0] == pytest.approx(s * (fam.x_centre - x1[web, 0].mean()), rel=1e-12)
+    assert fam.spacing(d0) == pytest.approx((fam.width - 2 * 0.02) / 3, rel=1e-14)
+
+
+def test_designs_outside_the_family_are_refused_by_name(family_case):
+    fam, d0 = family_case.family, family_case.default
+    assert fam.check(d0) is d0
+    lo, hi = fam.bounds()["girder_depth"]
+    assert lo < float(d0.girder_depth) < hi
+    for key, value in (
+        ("girder_depth", lo - 1e-3),
+        ("girder_depth", hi + 1e-3),
+        ("overhang", 0.5 * fam.width),  # the outer girders meet the inner ones
+        ("cross_slope", -0.12),
+        ("clearance", -fam.still_water),  # the soffit on the bed
+        ("fairing_run", 0.2),  # this lattice design has no fairing
+    ):
+        with pytest.raises(ValueError, match=f"design {key} = .* outside"):
+            fam.check(d0.replace(**{key: value}))
+    wild = d0.replace(girder_depth=1.0, overhang=-1.0, cross_slope=0.5)
+    fam.check(jax.tree.map(float, fam.project(wild)))
+
+
+def test_fairing_slides_along_its_plate_and_stretches_with_the_girder():
+    cfg = section("bridge.fairing=true", "bridge.fairing_run=0.25")
+    case = D.prepare(cfg, 0.0)
+    fam, d0 = case.family, case.default
+    sp = scene_of(cfg)
+    np.testing.assert_array_equal(
+        np.asarray(fam.positions(d0)), sp.x[sp.body == fam.body]
+    )
+    plate = fam.part == D.FAIRING
+    assert fam.has_fairing and plate.sum() == 4  # one per layer below the slab
+    assert float(d0.fairing_run) == 0.25
+    x0 = np.asarray(fam.positions(d0))
+    # a flatter plate: each particle slides along its layer by its depth
+    # below the slab times the change of run
+    x1 = np.asarray(fam.positions(d0.replace(fairing_run=0.4)))
+    below = fam.z_slab - x0[plate, 1]
+    np.testing.assert_allclose(x1[plate, 0] - x0[plate, 0], 0.15 * below, atol=1e-15)
+    np.testing.assert_array_equal(x1[~plate], x0[~plate])
+    # a deeper girder at the same run: the plate keeps its fractions of the
+    # depth below the slab, and its foot moves out with the depth
+    deep = d0.replace(girder_depth=0.04)
+    x2 = np.asarray(fam.positions(deep))
+    slab_z = x2[fam.part == D.SLAB, 1][0] - 0.5 * fam.l0  # its underside
+    np.testing.assert_allclose(
+        (slab_z - x2[plate, 1]) / 0.04, (fam.z_slab - x0[plate, 1]) / 0.032, atol=1e-13
+    )
+    np.testing.assert_allclose(
+        x2[plate, 0] - x0[plate, 0], 0.25 * (0.04 / 0.032 - 1) * below, atol=1e-15
+    )
+    with pytest.raises(ValueError, match="fairing's foot .* past the first girder"):
+        fam.check(d0.replace(fairing_run=0.8))
+    fam.check(jax.tree.map(float, fam.project(d0.replace(fairing_run=0.8))))
+    with pytest.raises(config.ConfigError, match="bridge.fairing_run = 0.9"):
+        bridge.validate(section("bridge.fairing=true", "bridge.fairing_run=0.9"))
 
 
 def test_objectives_bound_the_peak_and_filter_as_the_bearings_do():
@@ -237,14 +317,15 @@ def test_gradient_matches_central_differences(impact_case, gradient):
     leaves = jax.tree.leaves(grad)
     assert all(np.isfinite(float(g)) for g in leaves)
     fwd = D.forward(setup, OBJ)
-    for name in ("girder_depth", "clearance"):
+    for name in ("girder_depth", "clearance", "cross_slope"):
         ad = float(getattr(grad, name))
         fd = _fd(fwd, case, name, H)
         rel = abs(fd - ad) / abs(ad)
         print(
-            f"d/d {name}: AD {ad:.6g}, central FD (h = {H:g} m) {fd:.6g}, rel. error {rel:.2e}"
+            f"d/d {name}: AD {ad:.6g}, central FD (h = {H:g}) {fd:.6g}, rel. error {rel:.2e}"
         )
-        assert abs(ad) > 1.0  # N/m per m: the deck is loaded by the bore
+        # N/m per m (per unit slope): the deck is loaded by the bore
+        assert abs(ad) > (0.01 if name == "cross_slope" else 1.0)
         assert rel < 0.02
     # the girders are wetted: the web stretch is not a mere shift of the deck
     gd, gc = float(grad.girder_depth), float(grad.clearance)
@@ -258,6 +339,7 @@ def test_jvp_equals_vjp_contraction(impact_case, gradient):
         girder_depth=jnp.asarray(0.6),
         clearance=jnp.asarray(-0.3),
         overhang=jnp.asarray(0.2),
+        cross_slope=jnp.asarray(0.5),
     )
     t0 = time.perf_counter()
     v_jvp, tangent = D.directional(setup, OBJ)(case.default, u, *case.start)
@@ -283,3 +365,11 @@ def test_checkpointing_changes_nothing(impact_case):
         assert float(getattr(g2, k)) == pytest.approx(
             float(getattr(g1, k)), rel=1e-9, abs=1e-12
         )
+    # truncation cuts the fluid's memory of the design, not the values
+    cut = dataclasses.replace(short, truncate=10)
+    (v3, _), g3 = D.value_and_grad(cut, OBJ)(case.default, *case.start)
+    print(f"cut every 10 steps: {float(g3.clearance):.12g}")
+    assert float(v3) == float(v1)
+    assert abs(float(g3.clearance) / float(g1.clearance) - 1) > 1e-6
+    with pytest.raises(ValueError, match="truncate must be >= 0"):
+        dataclasses.replace(short, truncate=-1)
