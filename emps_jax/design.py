@@ -6,7 +6,9 @@ the sensitivity of the peak uplift on the bearings to the girder's shape.
 
 Design family. The particles of one lattice design (``scene.build`` of the
 configuration) are kept, with their count and masses, and moved smoothly
-(affinely) with the parameters (``DesignFamily.positions``):
+with the parameters (``DesignFamily.positions``; affine in each, except that
+the slope's lever arms move with the overhang and the fairing's run scales
+with the depth):
 
 * the whole deck moves vertically with the soffit clearance;
 * the web particles of each girder are stretched vertically between the top
@@ -210,10 +212,10 @@ class DesignFamily:
         part = np.where(z > z_sl, SLAB, np.where(z < z_fl, FLANGE, WEB))
         boxes = bridge.superstructure(cfg)[1 : 1 + 2 * b.girders]  # web, flange
         girder = np.full(len(x0), -1)
-        for k in range(len(boxes) // 2):
-            flange = boxes[2 * k + 1]
-            inside = (x0[:, 0] > flange.min[0]) & (x0[:, 0] < flange.max[0])
-            girder[inside & (part != SLAB)] = k
+        for k in range(len(boxes) // 2):  # a web layer is as wide as the web only
+            for box, layer in ((boxes[2 * k], WEB), (boxes[2 * k + 1], FLANGE)):
+                inside = (x0[:, 0] > box.min[0]) & (x0[:, 0] < box.max[0])
+                girder[inside & (part == layer)] = k
         for lo_, hi_ in bridge.fairing_cells(cfg):
             xz = x0[:, [0, -1]]  # the section's plane (3D: every y)
             inside = np.all((xz > np.asarray(lo_)) & (xz < np.asarray(hi_)), axis=1)
@@ -268,8 +270,8 @@ class DesignFamily:
         return float(self.mass.sum()) * self.g
 
     def positions(self, design: Design) -> Array:
-        """(M, d) deck particle positions of ``design``, m: affine in the
-        parameters, equal to ``x0`` at ``default``."""
+        """(M, d) deck particle positions of ``design``, m: smooth in the
+        parameters (module doc), equal to ``x0`` at ``default``."""
         d0 = self.default
         x0 = jnp.asarray(self.x0, jnp.result_type(design.girder_depth, float))
         z = x0[:, -1]
@@ -308,11 +310,19 @@ class DesignFamily:
         return out.at[:, 0].add(dx)
 
     def spacing(self, design: Design) -> float:
-        """Centre-to-centre girder spacing of ``design``, m (0 for one
-        girder): the deck width less both overhangs, evenly shared."""
+        """The smallest centre-to-centre distance between neighbouring
+        girders' webs in ``design``, m (host side; 0 for one girder). The
+        lattice snaps each web to a particle column, so the spacings of one
+        design can differ by an l0 from (width - 2 overhang) / (girders - 1)
+        and from each other."""
         if self.n_girders < 2:
             return 0.0
-        return (self.width - 2.0 * float(design.overhang)) / (self.n_girders - 1)
+        x = np.asarray(self.positions(design.astype(jnp.float64)))[:, 0]
+        centres = [
+            x[(self.girder == k) & (self.part == WEB)].mean()
+            for k in range(self.n_girders)
+        ]
+        return float(np.min(np.diff(np.sort(centres))))
 
     def bounds(self) -> dict[str, tuple[float, float]]:
         """(low, high) of each parameter that ``check`` accepts (the others
@@ -326,8 +336,7 @@ class DesignFamily:
             "clearance": (2.0 * l0 - self.still_water, math.inf),
             "overhang": (0.5 * self.flange_width, 0.5 * self.width),
             "cross_slope": (-MAX_CROSS_SLOPE, MAX_CROSS_SLOPE),
-            # a plate steeper than 45 degrees keeps its particles within
-            # sqrt(2) l0 of each other
+            # a coarse box; check() also bounds the plate's particle gaps
             "fairing_run": (0.0, 1.0) if self.has_fairing else (0.0, 0.0),
         }
         if self.n_girders > 1:
@@ -337,7 +346,8 @@ class DesignFamily:
 
     def fairing_reach(self, design: Design):
         """(how far in from the deck edge the fairing's foot is, the most it
-        may be before it meets the first girder's flange), m."""
+        may be before it meets the first girder's flange), m, nominally (from
+        the design's numbers, not from the snapped particles)."""
         foot = design.girder_depth * design.fairing_run
         return foot, design.overhang - 0.5 * self.flange_width
 
@@ -349,8 +359,11 @@ class DesignFamily:
         the new depth instead), the soffit less than 2 l0 above the bed,
         girders closer than a flange width plus l0 or a flange past the deck
         edge, a cross-slope steeper than ``MAX_CROSS_SLOPE``, a fairing run
-        past 1 (45 degrees), a fairing whose foot reaches into the first
-        girder, or one on a lattice design without a fairing."""
+        outside [0, 1] or one on a lattice design without a fairing; and, on
+        the moved particles: girders whose webs are closer than a flange
+        width plus l0 (``spacing``), a fairing with neighbouring particles
+        more than ``WEB_STRETCH[1]`` l0 apart or one within ``WEB_STRETCH[0]``
+        l0 of a girder's particle."""
         why = {
             "girder_depth": "a web stretched or squeezed past what its particles "
             "span (rebuild the lattice at the new bridge.girder_depth)",
@@ -358,7 +371,8 @@ class DesignFamily:
             "overhang": "a flange past the deck edge or girders closer than a "
             "flange width plus l0",
             "cross_slope": "steeper than a road's superelevation",
-            "fairing_run": "flatter than 45 degrees"
+            "fairing_run": "a fairing leaning offshore (< 0) or flatter than 45 "
+            "degrees (> 1)"
             if self.has_fairing
             else "the lattice design has no fairing (set bridge.fairing = true)",
         }
@@ -369,18 +383,43 @@ class DesignFamily:
                     f"design {key} = {v:.6g} is outside the family's "
                     f"[{lo:.6g}, {hi:.6g}]: {why[key]}; move it inside"
                 )
-        foot, room = (float(v) for v in self.fairing_reach(design))
-        if self.has_fairing and foot > room + 1e-12:
+        l0 = self.l0
+        if self.n_girders > 1 and self.spacing(design) < self.flange_width + l0 - 1e-12:
             raise ValueError(
-                f"design fairing_run = {float(design.fairing_run):.6g} puts the "
-                f"fairing's foot {foot:.4g} m in from the deck edge, past the first "
-                f"girder's flange at {room:.4g} m: lower fairing_run or girder_depth, "
-                "or widen the overhang"
+                f"design overhang = {float(design.overhang):.6g} brings two girders' "
+                f"webs {self.spacing(design):.4g} m apart, closer than a flange width "
+                f"plus l0 = {self.flange_width + l0:.4g} m: lower the overhang"
             )
+        if self.has_fairing:
+            x = np.asarray(self.positions(design.astype(jnp.float64)))
+            plate = x[self.part == FAIRING]
+            plate = plate[np.argsort(plate[:, -1])]
+            gap = float(np.max(np.linalg.norm(np.diff(plate, axis=0), axis=1))) / l0
+            girders = x[self.girder >= 0]
+            near = np.min(
+                np.linalg.norm(plate[:, None, :] - girders[None, :, :], axis=-1)
+            )
+            run = float(design.fairing_run)
+            if gap > WEB_STRETCH[1] + 1e-9:
+                raise ValueError(
+                    f"design fairing_run = {run:.6g} spreads the fairing's particles "
+                    f"{gap:.3g} l0 apart (at most {WEB_STRETCH[1]}): move it towards "
+                    f"the lattice's {float(self.default.fairing_run):.6g} or rebuild "
+                    "the lattice at the new bridge.fairing_run"
+                )
+            if near < WEB_STRETCH[0] * l0 - 1e-12:
+                raise ValueError(
+                    f"design fairing_run = {run:.6g} puts a fairing particle "
+                    f"{near / l0:.3g} l0 from a girder's (at least {WEB_STRETCH[0]}): "
+                    "lower fairing_run or girder_depth, or widen the overhang"
+                )
         return design
 
     def project(self, design: Design) -> Design:
-        """``design`` clipped into ``bounds`` (for optimisation loops)."""
+        """``design`` clipped into ``bounds`` and the fairing's foot to the
+        first flange, nominally (for optimisation loops). The particle rules
+        of ``check`` (girder spacing at the lattice, the fairing's gaps and
+        clearance) can still refuse a projected design near their edges."""
         b = self.bounds()
         d = design.replace(
             **{k: jnp.clip(getattr(design, k), lo, hi) for k, (lo, hi) in b.items()}

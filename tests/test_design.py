@@ -169,7 +169,12 @@ def test_cross_slope_tilts_the_slab_and_hangs_the_girders_under_it(family_case):
         )
         np.testing.assert_allclose(dz, dz[0], atol=1e-15)
         assert dz[0] == pytest.approx(s * (fam.x_centre - x1[web, 0].mean()), rel=1e-12)
-    assert fam.spacing(d0) == pytest.approx((fam.width - 2 * 0.02) / 3, rel=1e-14)
+    assert fam.x_centre == pytest.approx(0.54, abs=1e-15)  # 0.448..0.632 m
+    webs = [fam.x0[(fam.girder == k) & (fam.part == D.WEB), 0][0] for k in range(4)]
+    assert fam.spacing(d0) == pytest.approx(np.diff(webs).min(), abs=1e-15)
+    assert fam.spacing(d0.replace(overhang=0.024)) == pytest.approx(
+        np.diff(webs).min() - 2 * 0.004 / 3, abs=1e-15
+    )
 
 
 def test_designs_outside_the_family_are_refused_by_name(family_case):
@@ -189,6 +194,7 @@ def test_designs_outside_the_family_are_refused_by_name(family_case):
             fam.check(d0.replace(**{key: value}))
     wild = d0.replace(girder_depth=1.0, overhang=-1.0, cross_slope=0.5)
     fam.check(jax.tree.map(float, fam.project(wild)))
+    assert jax.tree.map(float, fam.project(d0)) == jax.tree.map(float, d0)
 
 
 def test_fairing_slides_along_its_plate_and_stretches_with_the_girder():
@@ -220,11 +226,38 @@ def test_fairing_slides_along_its_plate_and_stretches_with_the_girder():
     np.testing.assert_allclose(
         x2[plate, 0] - x0[plate, 0], 0.25 * (0.04 / 0.032 - 1) * below, atol=1e-15
     )
-    with pytest.raises(ValueError, match="fairing's foot .* past the first girder"):
-        fam.check(d0.replace(fairing_run=0.8))
-    fam.check(jax.tree.map(float, fam.project(d0.replace(fairing_run=0.8))))
+    # the fairing hangs from the slab's edge, not from the girders
+    x3 = np.asarray(fam.positions(d0.replace(overhang=0.024)))
+    np.testing.assert_array_equal(x3[plate], x0[plate])
+    fam.check(d0.replace(fairing_run=0.3))
+    with pytest.raises(ValueError, match="fairing's particles 1.5.* l0 apart"):
+        fam.check(d0.replace(fairing_run=0.4))
+    # the nominal projection (foot at the flange's face) spreads the snapped
+    # particles past 1.5 l0: check still refuses it
+    with pytest.raises(ValueError, match="fairing's particles 1.6 l0 apart"):
+        fam.check(jax.tree.map(float, fam.project(d0.replace(fairing_run=0.8))))
+    # the first girder moved 5 mm towards the edge, onto the fairing's foot
+    with pytest.raises(ValueError, match="fairing particle 0.375 l0 from a girder"):
+        fam.check(d0.replace(overhang=0.015))
+    with pytest.raises(ValueError, match=r"fairing_run = -0.1 is outside .*\[0, 1\]"):
+        fam.check(d0.replace(fairing_run=-0.1))
     with pytest.raises(config.ConfigError, match="bridge.fairing_run = 0.9"):
         bridge.validate(section("bridge.fairing=true", "bridge.fairing_run=0.9"))
+
+
+def test_a_fairing_beside_a_wide_flange_is_told_from_the_web():
+    # the flange's wings reach under the fairing's second layer
+    cfg = section(
+        "bridge.fairing=true", "bridge.fairing_run=0.22", "bridge.flange_width=0.024"
+    )
+    fam = D.prepare(cfg, 0.0).family
+    web = (fam.girder == 0) & (fam.part == D.WEB)
+    np.testing.assert_array_equal(fam.x0[web, 0], 0.468)  # the web's column only
+    assert fam.anchor[fam.girder == 0][0] == pytest.approx(0.468, abs=1e-15)
+    # three layers of plate; its foot is one of the flange's cells
+    np.testing.assert_allclose(
+        fam.x0[fam.part == D.FAIRING], [[0.452, 0.14], [0.452, 0.148], [0.46, 0.132]]
+    )
 
 
 def test_objectives_bound_the_peak_and_filter_as_the_bearings_do():

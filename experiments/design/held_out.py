@@ -1,19 +1,21 @@
-"""Does a shape that gradients find carry less in waves it was not tuned on?
+"""Does a section tuned on one ensemble of bores carry less on another?
 
 Training (l0 = 8 mm, the section of ``common.py``, float64): an ensemble of
 reservoir heights h0 x seeds of a +-0.05 l0 jitter of the fluid's start,
 pre-run with the deck held (``design.prepare_ensemble``) to just before the
 bore reaches the deck. Objective: the ensemble mean of the smooth peak
 uplift (log-mean-exp of the raw F_v at T = 0.2 W) over ``--window`` steps
-(the whole impact: the members' peaks come 450-1030 steps after the start).
+(the whole impact: in a development run of 4 members the peaks came
+450-1030 steps after the start).
 The exact pathwise derivative over so many steps is dominated by the chaotic
 flow's exponentially growing tangent (``horizon.py``: it follows the
 averaged objective for about 200 steps). A truncated one (``--gradient
 truncated``: ``Setup.truncate``, the fluid's tangent cut every
 ``--truncate`` steps) is biased: it moves the deck through a fluid that
-does not make way (docs/design.md). So by default the loop descends along
+may not make way (docs/design.md). So by default the loop descends along
 central differences of the ensemble objective at +-``--fd-step`` scaled
-units along each lever (6 forward batches an iteration). Adam over three
+units along each lever (the value and 6 differences: 7 forward batches an
+iteration). Adam over three
 levers of the design family, in scaled units (mm, mm, %):
 
 * girder depth at a fixed road level (clearance = top - depth),
@@ -25,9 +27,12 @@ The design kept is the iterate with the lowest training objective (chosen on
 training data only).
 
 Held out: the baseline and the kept design re-simulated, as one batch each,
-on heights and seeds not in the training ensemble, over the whole impact
+on heights (between the training ones) and seeds not in the training
+ensemble, over the whole impact
 (``--horizon`` s, not the training window), at the training l0 and at a
-finer one (``--fine``). Per member: the hard peak of the raw F_v, the peak
+finer one (``--fine``; there the designs' numbers are applied to that
+lattice's family, so the 6 mm webs are stretched from its own 36 mm lattice
+depth and its snapped overhang). Per member: the hard peak of the raw F_v, the peak
 of the bearings' 2 ms low-pass, the peak |F_h|, the uplift impulse. The
 difference is paired (the same members for both designs); its standard
 error is that of the members' differences. Failure probability: the
@@ -364,7 +369,7 @@ def main() -> None:
     )
     ap.add_argument("--horizon", type=float, default=0.13, help="held-out s")
     ap.add_argument("--fine", type=float, default=0.006, help="finer l0, m")
-    ap.add_argument("--out", default=str(HERE), help="where the files go")
+    ap.add_argument("--out", default=None, help="where the files go (default: here)")
     ap.add_argument(
         "--replot", action="store_true", help="table and chart from the JSON only"
     )
@@ -376,7 +381,7 @@ def main() -> None:
     if args.smoke:
         TRAIN_HEIGHTS, TRAIN_SEEDS = [0.22, 0.23], [1]
         HELD_HEIGHTS, HELD_SEEDS = [0.225, 0.235], [11]
-    here = Path(args.out)
+    here = Path(args.out or ("/tmp/held_out_smoke" if args.smoke else HERE))
     if args.replot:
         replot(here)
         return
