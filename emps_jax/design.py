@@ -32,7 +32,9 @@ Designs outside the family (a web squeezed or stretched past what its
 particles can span, girders that touch, a deck past the bed, a slope beyond
 a road's) are refused by ``DesignFamily.check`` on the host, naming the
 parameter, its value and its bounds; optimisation loops project onto
-``DesignFamily.bounds`` so that no iterate is refused.
+``DesignFamily.bounds`` (``project``), which keeps every iterate inside the
+parameter box (the particle rules of ``check`` can still refuse one near
+their edges).
 
 At the lattice design's own parameters the particles are exactly those of
 ``scene.build``. The superstructure's mass is held by construction (each
@@ -281,18 +283,10 @@ class DesignFamily:
         part = jnp.asarray(self.part)
         depth_ratio = design.girder_depth / d0.girder_depth
         z_fairing = self.z_soffit + shift + (z - self.z_soffit) * depth_ratio
-        z_new = jnp.where(
-            part == FLANGE,
-            z + shift,
-            jnp.where(
-                part == WEB,
-                z_web,
-                jnp.where(
-                    part == FAIRING,
-                    z_fairing,
-                    z + shift + design.girder_depth - d0.girder_depth,
-                ),
-            ),
+        z_new = jnp.select(
+            [part == FLANGE, part == WEB, part == FAIRING],
+            [z + shift, z_web, z_fairing],
+            z + shift + design.girder_depth - d0.girder_depth,  # the slab
         )
         # the fairing's particles stay on the plate: their run below the slab
         below0 = self.z_slab - z
@@ -315,11 +309,18 @@ class DesignFamily:
         lattice snaps each web to a particle column, so the spacings of one
         design can differ by an l0 from (width - 2 overhang) / (girders - 1)
         and from each other."""
+        return self._spacing(self._moved(design))
+
+    def _moved(self, design: Design) -> np.ndarray:
+        """(M, d) positions of ``design`` on the host, float64."""
+        return np.asarray(self.positions(design.astype(jnp.float64)))
+
+    def _spacing(self, x: np.ndarray) -> float:
+        """``spacing`` of the deck particles at x (M, d)."""
         if self.n_girders < 2:
             return 0.0
-        x = np.asarray(self.positions(design.astype(jnp.float64)))[:, 0]
         centres = [
-            x[(self.girder == k) & (self.part == WEB)].mean()
+            x[(self.girder == k) & (self.part == WEB), 0].mean()
             for k in range(self.n_girders)
         ]
         return float(np.min(np.diff(np.sort(centres))))
@@ -343,13 +344,6 @@ class DesignFamily:
             hi = 0.5 * (self.width - (self.n_girders - 1) * spacing_min)
             out["overhang"] = (out["overhang"][0], hi)
         return out
-
-    def fairing_reach(self, design: Design):
-        """(how far in from the deck edge the fairing's foot is, the most it
-        may be before it meets the first girder's flange), m, nominally (from
-        the design's numbers, not from the snapped particles)."""
-        foot = design.girder_depth * design.fairing_run
-        return foot, design.overhang - 0.5 * self.flange_width
 
     def check(self, design: Design) -> Design:
         """``design`` if the family can build it (host side, concrete
@@ -384,14 +378,15 @@ class DesignFamily:
                     f"[{lo:.6g}, {hi:.6g}]: {why[key]}; move it inside"
                 )
         l0 = self.l0
-        if self.n_girders > 1 and self.spacing(design) < self.flange_width + l0 - 1e-12:
+        x = self._moved(design)
+        spacing = self._spacing(x)
+        if self.n_girders > 1 and spacing < self.flange_width + l0 - 1e-12:
             raise ValueError(
                 f"design overhang = {float(design.overhang):.6g} brings two girders' "
-                f"webs {self.spacing(design):.4g} m apart, closer than a flange width "
+                f"webs {spacing:.4g} m apart, closer than a flange width "
                 f"plus l0 = {self.flange_width + l0:.4g} m: lower the overhang"
             )
         if self.has_fairing:
-            x = np.asarray(self.positions(design.astype(jnp.float64)))
             plate = x[self.part == FAIRING]
             plate = plate[np.argsort(plate[:, -1])]
             gap = float(np.max(np.linalg.norm(np.diff(plate, axis=0), axis=1))) / l0
@@ -424,7 +419,7 @@ class DesignFamily:
         d = design.replace(
             **{k: jnp.clip(getattr(design, k), lo, hi) for k, (lo, hi) in b.items()}
         )
-        foot, room = self.fairing_reach(d)
+        room = d.overhang - 0.5 * self.flange_width  # edge to the first flange
         return d.replace(fairing_run=jnp.minimum(d.fairing_run, room / d.girder_depth))
 
     def mass_properties(self, design: Design):

@@ -93,21 +93,21 @@ def to_design(d0: D.Design, z) -> D.Design:
 
 
 def ensemble(cfg, heights, seeds, t_start):
-    """(case, members' heights, members' seeds, pre-run s): height-major."""
+    """(case, the members' start states, pre-run s); members height-major."""
     hs = [h for h in heights for _ in seeds]
     ss = list(seeds) * len(heights)
     t0 = time.perf_counter()
     case = D.prepare_ensemble(cfg, hs, ss, t_start=t_start)
-    return case, hs, ss, time.perf_counter() - t0
+    t_pre = time.perf_counter() - t0
+    return case, [case.member(b).state for b in range(case.members)], t_pre
 
 
-def smallest_gap(case, design) -> float:
-    """Smallest deck-fluid distance over the members' starts, l0."""
-    fam = case.family
-    return min(fam.fluid_gap(design, case.member(b).state) for b in range(case.members))
+def smallest_gap(family, starts, design) -> float:
+    """Smallest deck-fluid distance over the members' start states, l0."""
+    return min(family.fluid_gap(design, state) for state in starts)
 
 
-def train(case, args, out_dir: Path) -> list[dict]:
+def train(case, starts, args, out_dir: Path) -> list[dict]:
     """The adam history over the training ensemble, written after every
     iteration to results/held_out_history.json. ``args.gradient``: "fd"
     (central differences of the ensemble objective at +-``args.fd_step``
@@ -154,7 +154,7 @@ def train(case, args, out_dir: Path) -> list[dict]:
             "J": float(value),
             "mean_hard_peak": float(aux["ensemble_mean"]["peak_uplift"]),
             "grad": g.tolist(),
-            "fluid_gap_l0": smallest_gap(case, design),
+            "fluid_gap_l0": smallest_gap(case.family, starts, design),
             "ok": (not bool(aux["overflow"])) and not np.any(np.asarray(aux["error"])),
             "wall_s": time.perf_counter() - t0,
         }
@@ -177,7 +177,7 @@ def train(case, args, out_dir: Path) -> list[dict]:
     return history
 
 
-def evaluate(case, designs: dict, horizon: float) -> dict:
+def evaluate(case, starts, designs: dict, horizon: float) -> dict:
     """{name: per-member loads} of each design over ``horizon`` s."""
     dt = float(np.asarray(case.params.dt)[0])
     chunk = 25
@@ -206,7 +206,7 @@ def evaluate(case, designs: dict, horizon: float) -> dict:
             "filtered_peak_horizontal": np.asarray(fl["peak_horizontal"]).tolist(),
             "uplift_impulse": np.asarray(r["uplift_impulse"]).tolist(),
             "p_fail": batch.fragility(filt_peak / w, MEDIAN, BETA).tolist(),
-            "fluid_gap_l0": smallest_gap(case, design),
+            "fluid_gap_l0": smallest_gap(case.family, starts, design),
             "wall_s": time.perf_counter() - t0,
         }
         print(
@@ -387,10 +387,10 @@ def main() -> None:
         return
     sets = [*common.SETS, f"scene.jitter={JITTER}"]
     cfg = config.load("bridge_section_2d", sets)
-    case, hs, ss, t_pre = ensemble(cfg, TRAIN_HEIGHTS, TRAIN_SEEDS, T_START)
+    case, starts, t_pre = ensemble(cfg, TRAIN_HEIGHTS, TRAIN_SEEDS, T_START)
     print(f"training ensemble: {case.members} members, pre-run {t_pre:.0f} s")
     (here / "results").mkdir(parents=True, exist_ok=True)
-    history = train(case, args, here / "results")
+    history = train(case, starts, args, here / "results")
     ok = [r for r in history if r["ok"] and r["fluid_gap_l0"] > 1.0]
     kept = min(ok, key=lambda r: r["J"])
     d0 = case.default
@@ -425,12 +425,12 @@ def main() -> None:
         "capacity": {"median_W": MEDIAN, "beta": BETA},
         "held_out": {},
     }
-    del case
+    del case, starts
     for l0 in (cfg.numerics.l0, args.fine):
         cfg_l = config.load("bridge_section_2d", [*sets, f"numerics.l0={l0}"])
-        held, _, _, t_pre = ensemble(cfg_l, HELD_HEIGHTS, HELD_SEEDS, T_START)
+        held, held_starts, t_pre = ensemble(cfg_l, HELD_HEIGHTS, HELD_SEEDS, T_START)
         print(f"held out at l0 = {l0} m: {held.members} members, pre-run {t_pre:.0f} s")
-        res = evaluate(held, designs, args.horizon)
+        res = evaluate(held, held_starts, designs, args.horizon)
         res["pre_run_s"] = t_pre
         res["particles_per_member"] = int(held.state.particles.x.shape[1])
         res["stats"] = {
@@ -438,7 +438,7 @@ def main() -> None:
             for key, _ in QUANTITIES
         }
         out["held_out"][str(l0)] = res
-        del held
+        del held, held_starts
     (here / "results" / "held_out.json").write_text(json.dumps(out, indent=1))
     (here / "results" / "held_out.md").write_text(table(out))
     print(table(out))
