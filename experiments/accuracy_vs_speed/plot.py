@@ -8,6 +8,7 @@ line, and a markdown table per study.
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -18,6 +19,9 @@ import numpy as np  # noqa: E402
 from matplotlib import ticker  # noqa: E402
 
 from emps_jax import analysis  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).parent))
+import sweep  # noqa: E402  (this folder's sweep.py)
 
 HERE = Path(__file__).parent
 G, H = 9.81, 0.3  # gravity (the default physics.g), Lobovsky column height, m
@@ -110,9 +114,9 @@ def main():
         md.append(
             f"| {RES_NAME[study]} | dtype | setting | particles | error | "
             + " | ".join(extra)
-            + " | wall s | M particle-steps/s | Pareto |"
+            + " | wall s | M particle-steps/s | M fluid particle-steps/s | Pareto |"
         )
-        md.append("|" + "---|" * (8 + len(extra)))
+        md.append("|" + "---|" * (9 + len(extra)))
         on_front = {id(ok[k]) for k in front}
         for r in sorted(
             rows, key=lambda r: (r["setting"] != "default", r["res"], r["dtype"])
@@ -120,7 +124,7 @@ def main():
             if "failed" in r:
                 md.append(
                     f"| {r['res']} | {r['dtype']} | {r['setting']} | | failed: {r['failed'][:120]} |"
-                    + " |" * (len(extra) + 3)
+                    + " |" * (len(extra) + 4)
                 )
                 continue
             rate = r.get("particle_steps_per_s")
@@ -133,6 +137,9 @@ def main():
             ]
             cells += [f"{r[k]:.3f}" for k in extra]
             cells += [f"{r['wall_s']:.1f}", f"{rate / 1e6:.2f}" if rate else "-"]
+            # runs from before the sweep recorded it: the count from the scene
+            fluid = r.get("fluid") or sweep.fluid_count(r)
+            cells.append(f"{rate * fluid / r['particles'] / 1e6:.2f}" if rate else "-")
             cells.append("yes" if id(r) in on_front else "")
             md.append("| " + " | ".join(str(c) for c in cells) + " |")
         md.append("")

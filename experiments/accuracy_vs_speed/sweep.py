@@ -5,7 +5,7 @@ that matter (r_e, the close-particle guard, Ma, the density dividing grad P).
 
 Each run records its error, its wall time (compilation included: that is what
 a user waits for; about 10-20 s of it on 2 cores), the particle-steps per
-second and the particle count. Results are appended to ``results.json`` as
+second (every particle, and the fluid's alone) and the particle counts. Results are appended to ``results.json`` as
 they come (a rerun skips the runs already there; ``--fresh`` starts over);
 ``plot.py`` draws error against wall time with the Pareto front and writes the
 tables.
@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from emps_jax import analysis, config, validation
+from emps_jax import analysis, bridge, config, validation
 from emps_jax.rollout import Simulation
 
 HERE = Path(__file__).parent
@@ -83,25 +83,48 @@ def timed(sim: Simulation, on_frames=None) -> dict:
     return {
         "wall_s": round(time.perf_counter() - t0, 2),
         "particles": sim.n_particles,
+        "fluid": sim.particles.counts["fluid"],
         "steps": stats["steps"],
         "particle_steps_per_s": round(stats["particle_steps_per_s"]),
         "dt": sim.dt,
     }
 
 
+def case_of(run: dict) -> config.Config:
+    """The Config of one run of the sweep."""
+    if run["study"] == "mm":
+        return config.load(
+            "dam_break_2d",
+            [
+                f"numerics.l0={A / run['res']}",
+                f"numerics.dtype='{run['dtype']}'",
+                "time.t_end=0.2",
+                "time.save_dt=0.0025",
+                "time.frames_per_chunk=10",
+            ]
+            + SETTINGS[run["setting"]],
+        )
+    if run["study"] == "lobovsky":
+        return config.load(
+            "lobovsky_2d",
+            [f"numerics.l0={H / run['res']}", f"numerics.dtype='{run['dtype']}'"]
+            + SETTINGS[run["setting"]],
+        )
+    return config.load("floating_box_2d", box_overrides(run))
+
+
+def box_overrides(run: dict) -> list[str]:
+    return [f"numerics.l0={0.06 / run['res']}", f"numerics.dtype='{run['dtype']}'"]
+
+
+def fluid_count(run: dict) -> int:
+    """A run's fluid particles, from its scene alone (nothing compiled)."""
+    return bridge.scene_of(case_of(run))[1].counts["fluid"]
+
+
 def martin_moyce(run: dict) -> dict:
-    l0 = A / run["res"]
-    cfg = config.load(
-        "dam_break_2d",
-        [
-            f"numerics.l0={l0}",
-            f"numerics.dtype='{run['dtype']}'",
-            "time.t_end=0.2",
-            "time.save_dt=0.0025",
-            "time.frames_per_chunk=10",
-        ]
-        + SETTINGS[run["setting"]],
-    )
+    cfg = case_of(run)
+    l0 = cfg.numerics.l0
     sim = Simulation.from_config(cfg)
     tag, fronts, times = sim.particles.tag, [], []
 
@@ -122,12 +145,8 @@ def martin_moyce(run: dict) -> dict:
 
 
 def lobovsky(run: dict) -> dict:
-    l0 = H / run["res"]
-    cfg = config.load(
-        "lobovsky_2d",
-        [f"numerics.l0={l0}", f"numerics.dtype='{run['dtype']}'"]
-        + SETTINGS[run["setting"]],
-    )
+    cfg = case_of(run)
+    l0 = cfg.numerics.l0
     sim = Simulation.from_config(cfg)
     tag, probe, times = sim.particles.tag, [], []
 
@@ -167,15 +186,13 @@ def lobovsky(run: dict) -> dict:
 
 
 def floating_box(run: dict) -> dict:
-    l0 = 0.06 / run["res"]
     t0 = time.perf_counter()
-    res = validation.floating_box(
-        [f"numerics.l0={l0}", f"numerics.dtype='{run['dtype']}'"]
-    )
+    res = validation.floating_box(box_overrides(run))
     wall = time.perf_counter() - t0
     return {
         "wall_s": round(wall, 2),
         "particles": res["particles"],
+        "fluid": fluid_count(run),
         "error": abs(res["draft_error"]),
         "error_name": "|draft error|",
         "draft_error": res["draft_error"],

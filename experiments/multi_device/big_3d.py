@@ -1,16 +1,24 @@
-"""A production-size 3D run on one device: a SPHERIC Test 2 sized dam break
-(Kleefsman et al. 2005's tank, 3.22 x 1.0 m, a column 1.228 m long and
-0.55 m high across its width, no obstacle), cut to 0.58 m height (the water
-stays below it in the window) so that the run is fluid-dominated.
+"""Production-size 3D runs on one device, fluid-dominated:
+
+- ``spheric``: a SPHERIC Test 2 sized dam break (Kleefsman et al. 2005's
+  tank, 3.22 x 1.0 m, a column 1.228 m long and 0.55 m high across its
+  width, no obstacle), cut to 0.58 m height (the water stays below it in the
+  window);
+- ``bridge``: the whole five-span bridge of ``bridge_3d`` at its real span
+  lengths (0.6 m, 30 m at full scale, the default of ``config.Bridge``; the
+  case file shortens them to 0.2 m), so a 3.0 m wide channel, with the
+  default 1:50 deck section (flange 8 mm, piers 40 mm) in place of the
+  case's coarse one.
 
 Times a window of steps from rest after a first chunk that compiles, and
 reports all-particle and fluid particle-steps per second, one step and one
 list rebuild timed alone, peak RSS and the compiled chunk's memory (XLA's
 memory analysis: arguments, outputs and temporaries) per particle.
 
-    python experiments/multi_device/big_3d.py [--l0 0.0075] [--steps 20] [--dtype float32]
+    python experiments/multi_device/big_3d.py [--case spheric|bridge] [--l0 0.0075] \
+        [--steps 20] [--dtype float32]
 
-Writes results/big_3d.json (one entry per l0|dtype) and big_3d.md
+Writes results/big_3d.json (one entry per case|l0|dtype) and big_3d.md
 (``--table``: only rewrite the table).
 """
 
@@ -53,20 +61,41 @@ def memory_per_particle(sim) -> dict:
     }
 
 
-def run(l0: float, steps: int, dtype: str) -> dict:
+# each case's file and the settings that make it production-sized
+CASES = {
+    "spheric": (
+        "dam_break_3d",
+        [
+            "scene.tank=[3.22, 1.0, 0.58]",
+            "scene.fluid=[{min=[0,0,0],max=[1.228,1.0,0.55]}]",
+            "scene.headroom=0.1",
+        ],
+    ),
+    "bridge": (
+        "bridge_3d",
+        [
+            "scene.tank=[1.0, 3.0, 0.32]",
+            "bridge.span_length=0.6",
+            "bridge.flange_width=0.008",
+            "bridge.pier_length=0.04",
+            "bridge.pier_width=0.04",
+        ],
+    ),
+}
+
+
+def run(case: str, l0: float, steps: int, dtype: str) -> dict:
     every = 10
-    sets = [
-        "scene.tank=[3.22, 1.0, 0.58]",
-        "scene.fluid=[{min=[0,0,0],max=[1.228,1.0,0.55]}]",
-        "scene.headroom=0.1",
+    case_file, scene_sets = CASES[case]
+    sets = scene_sets + [
         f"numerics.l0={l0}",
         f"numerics.dtype={dtype}",
         "time.frames_per_chunk=1",
         "time.t_end=10.0",
         "output.plot=false",
     ]
-    probe = Simulation.from_config(config.load("dam_break_3d", sets))
-    cfg = config.load("dam_break_3d", sets + [f"time.save_dt={every * probe.dt}"])
+    probe = Simulation.from_config(config.load(case_file, sets))
+    cfg = config.load(case_file, sets + [f"time.save_dt={every * probe.dt}"])
     t0 = time.perf_counter()
     sim = Simulation.from_config(cfg)
     build_s = time.perf_counter() - t0
@@ -79,6 +108,7 @@ def run(l0: float, steps: int, dtype: str) -> dict:
     stats = sim.run(progress=False)
     n = sim.n_particles
     row = {
+        "case": case,
         "l0": l0,
         "dtype": dtype,
         "particles": n,
@@ -131,6 +161,7 @@ def split(sim) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--case", choices=list(CASES), default="spheric")
     ap.add_argument("--l0", type=float, default=0.0075)
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--dtype", default="float32")
@@ -139,25 +170,25 @@ def main() -> None:
     if args.table:
         OUT.with_suffix(".md").write_text(table(json.loads(OUT.read_text())))
         return
-    row = run(args.l0, args.steps, args.dtype)
+    row = run(args.case, args.l0, args.steps, args.dtype)
     print(json.dumps(row), flush=True)
     OUT.parent.mkdir(exist_ok=True)
     done = json.loads(OUT.read_text()) if OUT.exists() else {}
-    done[f"{args.l0}|{args.dtype}"] = row
+    done[f"{args.case}|{args.l0}|{args.dtype}"] = row
     OUT.write_text(json.dumps(done, indent=1))
     OUT.with_suffix(".md").write_text(table(done))
 
 
 def table(done: dict) -> str:
     lines = [
-        "| l0, mm | dtype | particles | fluid | s per step (window) | one step alone, s "
+        "| case | l0, mm | dtype | particles | fluid | s per step (window) | one step alone, s "
         "| one rebuild alone, s | M particle-steps/s | M fluid particle-steps/s "
         "| compiled chunk, bytes per particle | peak RSS, GiB | first chunk (compile), s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in done.values():
         lines.append(
-            f"| {1e3 * r['l0']:g} | {r['dtype']} | {r['particles']} "
+            f"| {r['case']} | {1e3 * r['l0']:g} | {r['dtype']} | {r['particles']} "
             f"| {r['fluid']} ({100 * r['fluid_fraction']:.1f} %) | {r['s_per_step']} "
             f"| {r.get('step_s', '')} | {r.get('rebuild_s', '')} "
             f"| {r['particle_steps_per_s'] / 1e6:.3f} | {r['fluid_particle_steps_per_s'] / 1e6:.3f} "

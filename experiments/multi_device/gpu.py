@@ -7,7 +7,8 @@ forced devices where fewer than two are present), as one JSON.
 
 or, with JAX for the accelerator already installed,
 
-    python experiments/multi_device/gpu.py OUT_DIR [--l0 0.0075] [--steps 20]
+    python experiments/multi_device/gpu.py OUT_DIR [--l0 0.0075] [--steps 20] \
+        [--cases spheric bridge] [--bridge-l0 0.0065]
 """
 
 from __future__ import annotations
@@ -30,6 +31,10 @@ def main() -> None:
     ap.add_argument("out", type=Path)
     ap.add_argument("--l0", type=float, default=0.0075)
     ap.add_argument("--steps", type=int, default=20)
+    # big_3d.py's cases; "bridge" (the five spans, 2.1 M at 6.5 mm) adds two
+    # more compilations of a 2 M particle chunk
+    ap.add_argument("--cases", nargs="+", default=["spheric"])
+    ap.add_argument("--bridge-l0", type=float, default=0.0065)
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
 
@@ -40,21 +45,24 @@ def main() -> None:
         "devices": [str(d) for d in jax.devices()],
         "jax": jax.__version__,
     }
-    for dtype in ("float32", "float64"):
-        t0 = time.perf_counter()
-        out = subprocess.run(
-            [sys.executable, str(HERE / "big_3d.py"), "--l0", str(args.l0)]
-            + ["--steps", str(args.steps), "--dtype", dtype],
-            capture_output=True,
-            text=True,
-        )
-        result[f"big_3d_{dtype}"] = (
-            json.loads(out.stdout.strip().splitlines()[-1])
-            if out.returncode == 0
-            else {"failed": out.stderr[-3000:]}
-        )
-        result[f"big_3d_{dtype}_wall_s"] = round(time.perf_counter() - t0, 1)
-        (args.out / "gpu.json").write_text(json.dumps(result, indent=1))
+    for case in args.cases:
+        l0 = args.bridge_l0 if case == "bridge" else args.l0
+        for dtype in ("float32", "float64"):
+            t0 = time.perf_counter()
+            out = subprocess.run(
+                [sys.executable, str(HERE / "big_3d.py"), "--case", case]
+                + ["--l0", str(l0), "--steps", str(args.steps), "--dtype", dtype],
+                capture_output=True,
+                text=True,
+            )
+            name = "big_3d" if case == "spheric" else f"big_3d_{case}"
+            result[f"{name}_{dtype}"] = (
+                json.loads(out.stdout.strip().splitlines()[-1])
+                if out.returncode == 0
+                else {"failed": out.stderr[-3000:]}
+            )
+            result[f"{name}_{dtype}_wall_s"] = round(time.perf_counter() - t0, 1)
+            (args.out / "gpu.json").write_text(json.dumps(result, indent=1))
 
     env = dict(os.environ)
     if len(jax.devices()) < 2:  # equality on forced host devices instead

@@ -77,7 +77,8 @@ def main() -> None:
         if "bytes_per_particle" in r:
             rows.append(
                 {
-                    "name": f"3d_{r['particles'] // 1000}k (big_3d.py)",
+                    "name": f"3d_{r['particles'] // 1000}k "
+                    f"({r.get('case', 'spheric')}, big_3d.py)",
                     "dtype": r["dtype"],
                     "particles": r["particles"],
                     "bytes_per_particle": r["bytes_per_particle"],
