@@ -350,7 +350,8 @@ class DesignFamily:
         values), else a ``ValueError`` that names the parameter, its value
         and the bounds (``bounds``): the web's particles stretched or
         squeezed by more than ``WEB_STRETCH`` (rebuild the lattice design at
-        the new depth instead), the soffit less than 2 l0 above the bed,
+        the new depth instead), the soffit less than 2 l0 above the bed
+        (nominally, and at the girder that a cross-slope lowers most),
         girders closer than a flange width plus l0 or a flange past the deck
         edge, a cross-slope steeper than ``MAX_CROSS_SLOPE``, a fairing run
         outside [0, 1] or one on a lattice design without a fairing; and, on
@@ -379,6 +380,18 @@ class DesignFamily:
                 )
         l0 = self.l0
         x = self._moved(design)
+        if float(design.cross_slope) != 0.0:
+            # the slope lowers the girders on one side below the nominal soffit
+            flat = self._moved(design.replace(cross_slope=0.0))
+            drop = float(flat[:, -1].min() - x[:, -1].min())
+            soffit = self.still_water + float(design.clearance) - drop
+            if soffit < 2.0 * l0 - 1e-12:
+                raise ValueError(
+                    f"design cross_slope = {float(design.cross_slope):.6g} with "
+                    f"clearance = {float(design.clearance):.6g} puts the lowest "
+                    f"girder's soffit {soffit:.4g} m above the bed, within 2 l0 = "
+                    f"{2.0 * l0:.4g} m: raise the clearance or flatten the slope"
+                )
         spacing = self._spacing(x)
         if self.n_girders > 1 and spacing < self.flange_width + l0 - 1e-12:
             raise ValueError(

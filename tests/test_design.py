@@ -192,6 +192,15 @@ def test_designs_outside_the_family_are_refused_by_name(family_case):
     ):
         with pytest.raises(ValueError, match=f"design {key} = .* outside"):
             fam.check(d0.replace(**{key: value}))
+    # a slope lowers the onshore girder below the nominal soffit: a clearance
+    # the box accepts (2.5 l0 above the bed) is refused at 10 %, which drops
+    # the outer girder by 0.1 x 0.07 m, 0.9 l0
+    l0 = fam.l0
+    low = d0.replace(clearance=2.5 * l0 - fam.still_water)
+    assert fam.check(low) is low
+    with pytest.raises(ValueError, match="cross_slope = 0.1 .* above the bed"):
+        fam.check(low.replace(cross_slope=0.1))
+    assert fam.check(low.replace(cross_slope=0.02)) is not None  # drops 0.18 l0
     wild = d0.replace(girder_depth=1.0, overhang=-1.0, cross_slope=0.5)
     fam.check(jax.tree.map(float, fam.project(wild)))
     assert jax.tree.map(float, fam.project(d0)) == jax.tree.map(float, d0)
