@@ -205,6 +205,7 @@ def drive(
     time_of: Callable[[State], float] = lambda s: float("nan"),
     progress: Callable[[int], None] | None = None,
     stop_on_error: bool = True,
+    explain_overflow: Callable[[object, NeighborList], str] | None = None,
 ):
     """Advance ``n_frames`` frames with the jitted ``chunk`` (``make_chunk``),
     ``frames_per_call`` at a time (the last call steps only the frames left).
@@ -215,7 +216,9 @@ def drive(
     it advanced, up to the first with an error). explain(out, k): the
     message for an error first seen at frame k of ``out`` (default: the
     flags); with ``stop_on_error`` False errors are left in the state and
-    every frame is handed over. Returns (state, nbr, DriveStats,
+    every frame is handed over. explain_overflow(state, nbr): what ran
+    out of room, for the message when reallocating stops helping (default:
+    the neighbour list and its width). Returns (state, nbr, DriveStats,
     extra_capacity).
     """
     stats = DriveStats()
@@ -231,11 +234,15 @@ def drive(
                 break
             tries += 1
             if tries > max_reallocations:
+                what = (
+                    explain_overflow(new, new_nbr)
+                    if explain_overflow
+                    else f"the neighbour list (width {nbr.idx.shape[-1]})"
+                )
                 raise SimulationError(
-                    f"the neighbour list kept overflowing near t = {time_of(state):.4g} s "
-                    f"after {tries - 1} reallocations (capacity {nbr.idx.shape[-1]}): "
-                    "particles are clustering; lower numerics.dt or raise "
-                    "numerics.capacity_multiplier"
+                    f"{what} kept overflowing near t = {time_of(state):.4g} s "
+                    f"after {tries - 1} reallocations: particles are clustering; "
+                    "lower numerics.dt or raise numerics.capacity_multiplier"
                 )
             extra_capacity += max(4, nbr.idx.shape[-1] // 4)
             stats.reallocations += 1

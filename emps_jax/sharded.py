@@ -126,6 +126,25 @@ class SlabState:
         return self.state.step[0]
 
 
+def overflow_message(sstate: SlabState, nbr: SlabLists) -> str:
+    """What ran out of room in a chunk across slabs (host side): each slab
+    whose rows, halo or migration buffer overflowed, with the layout's
+    capacities, else the list, for ``rollout.drive``'s message."""
+    layout, bits = nbr.layout, np.asarray(sstate.overflow)
+    parts = []
+    for flag, name, size in (
+        (SLAB_FULL, "rows", layout.capacity),
+        (HALO_FULL, "halo", layout.halo),
+        (MIGRATION_FULL, "migration buffer", layout.migrate),
+    ):
+        slabs = np.nonzero(bits & flag)[0].tolist()
+        if slabs:
+            parts.append(f"the {name} of slab(s) {slabs} (capacity {size})")
+    # the buffers above raise the list's bit too (``with_overflow``), so the
+    # list itself is named only when none of them did
+    return " and ".join(parts) or f"a slab's neighbour list (width {nbr.idx.shape[-1]})"
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class SlabLists:
     """The devices' neighbour lists (leading slab axis) and the layout they
@@ -639,6 +658,7 @@ class ShardedRun:
             n_frames,
             self.frames_per_chunk,
             self.allocate,
+            explain_overflow=overflow_message,
             **drive_kw,
         )
         self.last, self.last_width = sstate, nbr.idx.shape[-1]

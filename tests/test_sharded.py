@@ -94,3 +94,43 @@ def test_owners_follow_the_bounds():
         sharded.owners(np.array([-1.0, 0.1, 0.2, 0.35, 9.0]), (0.2, 0.3)),
         [0, 0, 1, 2, 2],
     )
+
+
+def test_an_overflow_that_outgrows_reallocation_names_the_slab_buffer():
+    """The driver's message names the buffer that ran out, not the list."""
+    from types import SimpleNamespace
+
+    from emps_jax.rollout import SimulationError, drive
+
+    layout = SimpleNamespace(capacity=100, halo=24, migrate=1)
+    bits = np.array([0, sharded.HALO_FULL, sharded.SLAB_FULL | sharded.HALO_FULL, 0])
+    full = SimpleNamespace(
+        layout=layout, idx=np.zeros((4, 8, 30)), did_buffer_overflow=np.array(True)
+    )
+    message = sharded.overflow_message(SimpleNamespace(overflow=bits), full)
+    assert message == (
+        "the rows of slab(s) [2] (capacity 100) and "
+        "the halo of slab(s) [1, 2] (capacity 24)"
+    )
+    quiet = SimpleNamespace(overflow=np.zeros(4, int))
+    assert sharded.overflow_message(quiet, full) == (
+        "a slab's neighbour list (width 30)"
+    )
+
+    def chunk(params, state, nbr, count):  # always out of room
+        return SimpleNamespace(overflow=bits), full, {}
+
+    with pytest.raises(SimulationError, match=r"^the rows of slab\(s\) \[2\].*"):
+        drive(
+            chunk,
+            None,
+            None,
+            full,
+            1,
+            1,
+            lambda s, e: full,
+            explain_overflow=sharded.overflow_message,
+            max_reallocations=2,
+        )
+    with pytest.raises(SimulationError, match=r"^the neighbour list \(width 30\)"):
+        drive(chunk, None, None, full, 1, 1, lambda s, e: full, max_reallocations=0)
