@@ -59,6 +59,26 @@ def froude_scaled(full: dict, scale: float) -> dict:
 
 LAB_SCALE = froude_scaled(FULL_SCALE, 50.0)
 
+# Overrides of the bridge_section_2d case for studies that must run small
+# (tests, notebooks, design experiments), in ``config.load``'s form:
+# SMALL_VARIANT, l0 = 12 mm, a 0.5 m channel, the deck 12 mm downstream of a
+# 0.2 m reservoir and 12 mm above the water (about 1000 particles);
+# DESIGN_VARIANT, l0 = 8 mm, a 0.8 m channel, the deck 0.15 m downstream of
+# a 0.3 m reservoir (about 2400 particles; experiments/design).
+SMALL_VARIANT = (
+    "numerics.l0=0.012",
+    "scene.tank=[0.5, 0.3]",
+    "bridge.reservoir_length=0.2",
+    "bridge.x=0.212",
+    "bridge.clearance=0.012",
+)
+DESIGN_VARIANT = (
+    "numerics.l0=0.008",
+    "scene.tank=[0.8, 0.3]",
+    "bridge.reservoir_length=0.3",
+    "bridge.x=0.45",
+)
+
 
 def face(z: float, l0: float) -> float:
     """The lattice face (a multiple of l0) nearest to z."""

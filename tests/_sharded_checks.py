@@ -17,15 +17,11 @@ import numpy as np  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
-from emps_jax import config, fluid, rollout, sharded  # noqa: E402
+from emps_jax import bridge, config, fluid, rollout, sharded  # noqa: E402
 
 STEPS, EVERY = 200, 50
 BRIDGE = [
-    "numerics.l0=0.012",
-    "scene.tank=[0.5, 0.3]",
-    "bridge.reservoir_length=0.2",
-    "bridge.x=0.212",
-    "bridge.clearance=0.012",
+    *bridge.SMALL_VARIANT,
     "output.plot=false",
 ]
 # 2 and 4 slabs for the dam break; the box on 4, the bridge on 2 (each of

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from emps_jax import batch, config
+from emps_jax import batch, bridge, config
 from emps_jax.rollout import SimulationError
 from emps_jax.state import Error, Tag
 
@@ -21,11 +21,7 @@ from emps_jax.state import Error, Tag
 # deck 1.3 l0 downstream of the reservoir and 1.3 l0 above still water, so
 # that the collapsing column reaches it within a few hundred steps.
 SETS = [
-    "numerics.l0=0.012",
-    "scene.tank=[0.5, 0.3]",
-    "bridge.reservoir_length=0.2",
-    "bridge.x=0.212",
-    "bridge.clearance=0.012",
+    *bridge.SMALL_VARIANT,
     "numerics.collision_distance=0",
     "time.save_dt=0.005",
     "output.plot=false",

@@ -14,10 +14,7 @@ from emps_jax import design as D
 
 # The small bridge_section_2d variant of experiments/design/common.py.
 SETS = [
-    "numerics.l0=0.008",
-    "scene.tank=[0.8, 0.3]",
-    "bridge.reservoir_length=0.3",
-    "bridge.x=0.45",
+    *bridge.DESIGN_VARIANT,
     "numerics.collision_distance=0",
     "time.save_dt=0.005",
     "output.plot=false",

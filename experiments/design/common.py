@@ -14,13 +14,10 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from emps_jax import config, design  # noqa: E402
+from emps_jax import bridge, config, design  # noqa: E402
 
 SETS = [
-    "numerics.l0=0.008",
-    "scene.tank=[0.8, 0.3]",
-    "bridge.reservoir_length=0.3",
-    "bridge.x=0.45",
+    *bridge.DESIGN_VARIANT,
     "numerics.collision_distance=0",
     "time.save_dt=0.005",
     "output.plot=false",

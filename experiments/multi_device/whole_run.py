@@ -33,17 +33,13 @@ import numpy as np  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
-from emps_jax import config, fluid, rollout, sharded  # noqa: E402
+from emps_jax import bridge, config, fluid, rollout, sharded  # noqa: E402
 from emps_jax.state import Tag  # noqa: E402
 
 HERE = Path(__file__).parent
 OUT = HERE / "results"
 BRIDGE = [
-    "numerics.l0=0.012",
-    "scene.tank=[0.5, 0.3]",
-    "bridge.reservoir_length=0.2",
-    "bridge.x=0.212",
-    "bridge.clearance=0.012",
+    *bridge.SMALL_VARIANT,
     "bridge.bearing_capacity=1e6",
     "time.save_dt=0.005",
     "time.t_end=1.0",
