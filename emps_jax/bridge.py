@@ -178,6 +178,30 @@ def fairing_cells(cfg: Config) -> list[tuple[tuple[float, float], tuple[float, f
     return out
 
 
+def _fairing_clear_of_girders(cfg: Config) -> None:
+    """Refuse a fairing whose lattice cell is also a girder's: the union of
+    the boxes would merge the two into one particle, so the plate would lack
+    it (and a design that slides the plate would open a hole at its foot)."""
+    b, l0 = cfg.bridge, cfg.numerics.l0
+    girders = superstructure(cfg)[1 : 1 + 2 * b.girders]  # web, flange each
+    for layer, (lo, hi) in enumerate(fairing_cells(cfg)):
+        for k, g in enumerate(girders):
+            if (
+                lo[0] < g.max[0] - 1e-9
+                and hi[0] > g.min[0] + 1e-9
+                and lo[1] < g.max[-1] - 1e-9
+                and hi[1] > g.min[-1] + 1e-9
+            ):
+                part = "web" if k % 2 == 0 else "flange"
+                raise ConfigError(
+                    f"bridge.fairing_run = {b.fairing_run} puts the fairing's particle "
+                    f"{layer + 1} above the soffit on girder {k // 2 + 1}'s {part} "
+                    f"at l0 = {l0} m, where the two would be one particle: lower "
+                    "bridge.fairing_run, narrow bridge.flange_width or widen "
+                    "bridge.overhang"
+                )
+
+
 def piers(cfg: Config) -> list[Block]:
     """Fixed wall boxes from the bed to the soffit under the deck centre: in
     3D one at each interior support and, when the bridge does not reach the
@@ -341,6 +365,8 @@ def validate(cfg: Config) -> None:
             f"in from the deck edge, outside [0, overhang - flange_width / 2 = "
             f"{b.overhang - 0.5 * b.flange_width:.4g} m]: lower it or widen bridge.overhang"
         )
+    if b.fairing:
+        _fairing_clear_of_girders(cfg)
     if b.deck_width - 2 * b.overhang < b.girders * b.web_layers * l0 and b.girders > 1:
         raise ConfigError(
             f"bridge: {b.girders} girders do not fit between the overhangs at l0 = {l0} m"

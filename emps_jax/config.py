@@ -155,6 +155,7 @@ class Bridge:
     fairing: bool = False
     # its horizontal run per unit drop: 0 a vertical fascia at the edge, up to
     # (overhang - flange_width / 2) / girder_depth, where it meets the flange
+    # (and no plate particle on a girder's lattice cell)
     fairing_run: float = 0.0
     clearance: float = 0.04  # girder soffit above still water (or the bed if dry)
     mass_per_length: float = 4.0  # kg per m of bridge length (slab, girders, pavement)

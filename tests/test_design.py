@@ -251,19 +251,36 @@ def test_fairing_slides_along_its_plate_and_stretches_with_the_girder():
         bridge.validate(section("bridge.fairing=true", "bridge.fairing_run=0.9"))
 
 
-def test_a_fairing_beside_a_wide_flange_is_told_from_the_web():
-    # the flange's wings reach under the fairing's second layer
+def test_a_fairing_on_a_girder_cell_is_refused_and_one_beside_it_is_whole():
+    # a wide flange's wing reaches under the fairing's foot: the two would be
+    # one particle, and the plate would lack its foot
+    with pytest.raises(
+        config.ConfigError,
+        match="fairing's particle 1 above the soffit on girder 1's flange",
+    ):
+        bridge.validate(
+            section(
+                "bridge.fairing=true",
+                "bridge.fairing_run=0.22",
+                "bridge.flange_width=0.024",
+            )
+        )
+    # within the nominal reach (foot 15.8 mm in, flange face at 16 mm) but
+    # snapped onto the flange's cell
+    with pytest.raises(config.ConfigError, match="on girder 1's flange"):
+        bridge.validate(section("bridge.fairing=true", "bridge.fairing_run=0.45"))
+    # beside the wide flange: a whole plate, one particle per layer, and the
+    # web told from it by its own box
     cfg = section(
-        "bridge.fairing=true", "bridge.fairing_run=0.22", "bridge.flange_width=0.024"
+        "bridge.fairing=true", "bridge.fairing_run=0.1", "bridge.flange_width=0.024"
     )
     fam = D.prepare(cfg, 0.0).family
     web = (fam.girder == 0) & (fam.part == D.WEB)
     np.testing.assert_array_equal(fam.x0[web, 0], 0.468)  # the web's column only
     assert fam.anchor[fam.girder == 0][0] == pytest.approx(0.468, abs=1e-15)
-    # three layers of plate; its foot is one of the flange's cells
-    np.testing.assert_allclose(
-        fam.x0[fam.part == D.FAIRING], [[0.452, 0.14], [0.452, 0.148], [0.46, 0.132]]
-    )
+    plate = fam.x0[fam.part == D.FAIRING]
+    assert len(plate) == 4  # one per layer from the soffit to the slab
+    np.testing.assert_allclose(plate[:, 0], 0.452)
 
 
 def test_objectives_bound_the_peak_and_filter_as_the_bearings_do():
