@@ -549,7 +549,11 @@ class Setup:
     derivative is the response of the force to the design through at most
     K steps of the flow's memory: biased, but free of the exponential
     growth of the chaotic flow's tangent (docs/design.md). The values are
-    unchanged.
+    unchanged. adjoint: "autodiff" (JAX's transposes) or "gather" (the pair
+    sums' hand-written adjoints, ``adjoints.py``: the same gradient to
+    round-off without the backward's scatter-adds; reverse mode only, so
+    ``directional`` needs "autodiff"; the paper scheme without the collision
+    guard).
     """
 
     family: DesignFamily
@@ -560,8 +564,17 @@ class Setup:
     remat: str = "step"
     batched: bool = False
     truncate: int = 0
+    adjoint: str = "autodiff"
 
     def __post_init__(self):
+        if self.adjoint not in ("autodiff", "gather"):
+            raise ValueError(
+                f"adjoint must be 'autodiff' or 'gather', got {self.adjoint!r}"
+            )
+        if self.adjoint == "gather":
+            from . import adjoints
+
+            adjoints.check(self.static)
         if self.truncate < 0:
             raise ValueError(f"truncate must be >= 0 steps, got {self.truncate}")
         if self.n_steps % self.chunk_steps:
@@ -581,6 +594,7 @@ class Setup:
         chunk_steps: int,
         remat: str = "step",
         truncate: int = 0,
+        adjoint: str = "autodiff",
     ):
         return cls(
             case.family,
@@ -591,6 +605,7 @@ class Setup:
             remat,
             batched=case.members > 0,
             truncate=truncate,
+            adjoint=adjoint,
         )
 
     @property
@@ -671,9 +686,12 @@ def rollout(
     from .rollout import make_chunk
 
     fam, k, batched = setup.family, setup.family.body, setup.batched
+    static = setup.static
+    if setup.adjoint == "gather":
+        static = dataclasses.replace(static, pair_adjoint=True)
     chunk = make_chunk(
         fluid.make_step(
-            setup.static, setup.neighbours, update_list=not batched, detach_list=True
+            static, setup.neighbours, update_list=not batched, detach_list=True
         ),
         setup.neighbours,
         setup.n_chunks,
@@ -846,6 +864,11 @@ def directional(
     """Jitted f(design, direction, params0, state0, nbr0) -> (value, d value along
     ``direction`` (a ``Design`` of per-parameter rates)): forward mode
     (``jax.jvp``), one rollout carrying one tangent, no stored history."""
+    if setup.adjoint != "autodiff":
+        raise ValueError(
+            f"forward mode (jvp) is not defined through the {setup.adjoint!r} "
+            "adjoints (custom_vjp): use a Setup with adjoint='autodiff'"
+        )
 
     def f(design, direction, params0, state0, nbr0):
         def g(d):

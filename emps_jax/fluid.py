@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from . import bearings, kernels, rigid
+from . import adjoints, bearings, kernels, rigid
 from .neighbours import NeighborList, Neighbours
 from .params import Params, Static
 from .state import Error, Particles, State, Tag
@@ -219,6 +219,14 @@ def predictor_sums(static: Static, params: Params, x, v, tag, idx) -> dict:
             )
         return out
 
+    if static.pair_adjoint:  # the collision guard is off (adjoints.check)
+        if not static.viscous:
+            return {}
+        return {
+            "lap": adjoints.laplacian_sum(
+                x, idx, tag, v, static.re_laplacian, static.l0, rows
+            )
+        }
     on = {"lap": static.viscous, "hit": static.collision}
     init = {k: jnp.zeros_like(v[:rows]) for k in on if on[k]}
     return kernels.field_sum(terms, x, v, tag, idx, rows, init, static.l0)
@@ -229,7 +237,8 @@ def density_and_pressure(static: Static, params: Params, x, idx, tag):
     particles; dummies and padding get P = 0 (and dummy rows, past the rows
     with pressure, n = 0). Returns (n, p), each (N,)."""
     rows = _rows(static, x.shape[0])[1]
-    n = kernels.number_density(x, idx, tag, static.re_density, static.l0, rows)
+    count = adjoints.density_sum if static.pair_adjoint else kernels.number_density
+    n = count(x, idx, tag, static.re_density, static.l0, rows)
     n = _pad_rows(n, x.shape[0])
     p = pressure(n, params.ref_density.n0, params.rho0, params.c, has_pressure(tag))
     return n, p
@@ -365,6 +374,12 @@ def pressure_gradient(static: Static, params: Params, x_star, p, idx, tag):
     or with ``numerics.gradient = "corrected"`` the corrected gradient
     (``kernels.corrected_gradient``)."""
     rows = _rows(static, x_star.shape[0])[0]
+    if static.pair_adjoint:  # the paper's (2) (adjoints.check)
+        total = adjoints.gradient_sum(
+            x_star, idx, tag, p, static.re_gradient, static.l0, rows
+        )
+        scale = kernels.gradient_scale(static.dim, params.ref_gradient)
+        return _pad_rows(scale * total, x_star.shape[0])
     grad_p = kernels.pressure_gradient(
         x_star,
         idx,

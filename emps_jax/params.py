@@ -49,6 +49,9 @@ class Static:
     coefficient > 0).  corrected_gradient: grad P by the corrective matrix
     (``numerics.gradient = "corrected"``) instead of (2).  drop_escaped: a fluid particle that leaves the domain
     is made inactive instead of stopping the run (``numerics.on_escape``).
+    pair_adjoint: reverse mode of the pair sums (9), (2), (3) gathers instead
+    of scatter-adding (``adjoints.py``; forward mode is then not defined;
+    ``design.Setup(adjoint="gather")``).
     """
 
     dim: int
@@ -68,6 +71,7 @@ class Static:
     shifting: bool = False
     corrected_gradient: bool = False
     drop_escaped: bool = False
+    pair_adjoint: bool = False
 
     @property
     def cutoff(self) -> float:

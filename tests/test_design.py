@@ -429,3 +429,16 @@ def test_checkpointing_changes_nothing(impact_case):
     assert abs(float(g3.clearance) / float(g1.clearance) - 1) > 1e-6
     with pytest.raises(ValueError, match="truncate must be >= 0"):
         dataclasses.replace(short, truncate=-1)
+    # the pair sums' gathering adjoints: the same value, the same gradient
+    gathered = dataclasses.replace(short, adjoint="gather")
+    (v4, _), g4 = D.value_and_grad(gathered, OBJ)(case.default, *case.start)
+    print(f"gathering adjoint: {float(g4.clearance):.12g}")
+    assert float(v4) == float(v1)
+    for k in D.FIELDS:
+        assert float(getattr(g4, k)) == pytest.approx(
+            float(getattr(g1, k)), rel=1e-9, abs=1e-12
+        )
+    with pytest.raises(ValueError, match="adjoint must be 'autodiff' or 'gather'"):
+        dataclasses.replace(short, adjoint="scatter")
+    with pytest.raises(ValueError, match="forward mode .* adjoint='autodiff'"):
+        D.directional(gathered, OBJ)

@@ -9,7 +9,16 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "emps_jax"
 MODULES = sorted(p.stem for p in PACKAGE.glob("*.py") if p.stem != "__init__")
 # the step and what it is made of never reach up to the drivers
-PHYSICS = {"state", "kernels", "rigid", "bearings", "params", "neighbours", "fluid"}
+PHYSICS = {
+    "state",
+    "kernels",
+    "adjoints",
+    "rigid",
+    "bearings",
+    "params",
+    "neighbours",
+    "fluid",
+}
 DRIVERS = {"build", "rollout", "batch", "design", "io", "cli", "commands"}
 
 

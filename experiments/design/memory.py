@@ -2,14 +2,16 @@
 
 For the smooth peak uplift of a held deck over 2000 steps (0.22 s, from just
 before the bore hits, ``common.py``), compiles and times: the forward
-rollout; reverse mode (``jax.grad``) with a checkpoint per chunk of C steps
+rollout; reverse mode (``jax.grad``, with JAX's transposes and with the
+pair sums' gathering adjoints, ``design.Setup(adjoint=...)``) with a checkpoint per chunk of C steps
 (``remat = "chunk"``) and with a checkpoint per chunk and per step
 (``remat = "step"``); forward mode (``jax.jvp``, one direction); and, compiled
 only, reverse mode without checkpoints. Memory is XLA's compiled memory
 analysis (arguments + outputs + temporaries - aliased, bytes), time the best
 of ``--repeat`` calls after compilation.
 
-    python experiments/design/memory.py [--steps 2000] [--chunks 25 40 50] [--repeat 3]
+    python experiments/design/memory.py [--steps 2000] [--chunks 25 40 50] [--repeat 3] \
+        [--adjoints autodiff gather]
 
 Writes results/memory.json and prints a table.
 """
@@ -63,6 +65,12 @@ def main() -> None:
     ap.add_argument("--chunks", type=int, nargs="+", default=[25, 40, 50])
     ap.add_argument("--repeat", type=int, default=3, help="timed calls, best kept")
     ap.add_argument(
+        "--adjoints",
+        nargs="+",
+        default=["autodiff", "gather"],
+        help="design.Setup adjoints to time",
+    )
+    ap.add_argument(
         "--no-plain", action="store_true", help="skip the uncheckpointed compile"
     )
     args = ap.parse_args()
@@ -79,17 +87,19 @@ def main() -> None:
     base = D.Setup.of(case, args.steps, args.chunks[0], "none")
     rep = args.repeat
     rows.append(measure("forward", f_of(base), start, repeat=rep))
-    for c in args.chunks:
-        for remat in ("chunk", "step"):
-            setup = D.Setup.of(case, args.steps, c, remat)
-            rows.append(
-                measure(
-                    f"reverse, remat={remat}, C={c}",
-                    jax.grad(f_of(setup)),
-                    start,
-                    repeat=rep,
+    for adjoint in args.adjoints:
+        for c in args.chunks:
+            for remat in ("chunk", "step"):
+                setup = D.Setup.of(case, args.steps, c, remat, adjoint=adjoint)
+                tail = "" if adjoint == "autodiff" else f", adjoint={adjoint}"
+                rows.append(
+                    measure(
+                        f"reverse, remat={remat}, C={c}{tail}",
+                        jax.grad(f_of(setup)),
+                        start,
+                        repeat=rep,
+                    )
                 )
-            )
     f = f_of(base)
     rows.append(
         measure(
