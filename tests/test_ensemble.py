@@ -56,6 +56,19 @@ def test_ensemble_value_and_gradient_are_the_means_of_the_members(ensemble):
     assert np.all(np.isfinite(got)) and abs(got[0]) > 0
 
 
+def test_the_gathering_adjoint_gives_the_batched_gradient(ensemble):
+    # vmap of the custom_vjp pair sums, chunk checkpoints: the same gradient
+    d0 = ensemble.default
+    plain = D.Setup.of(ensemble, 50, CHUNK)
+    gathered = D.Setup.of(ensemble, 50, CHUNK, "chunk", adjoint="gather")
+    (v1, _), g1 = D.value_and_grad(plain, OBJ)(d0, *ensemble.start)
+    (v2, _), g2 = D.value_and_grad(gathered, OBJ)(d0, *ensemble.start)
+    assert float(v2) == pytest.approx(float(v1), rel=1e-13)
+    for k in D.FIELDS:
+        a, b = float(getattr(g1, k)), float(getattr(g2, k))
+        assert b == pytest.approx(a, rel=1e-9, abs=1e-12), k
+
+
 def test_sub_ensembles_and_members_keep_the_layout(ensemble):
     sub = ensemble.members_of([0, 2])
     assert sub.members == 2
