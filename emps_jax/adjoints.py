@@ -85,10 +85,10 @@ def _listed(tag_j):
 
 
 def _slope_of_weight_gradient_over_r2(r, re):
-    """(phi, phi') with phi = w_grad(r) / r^2 = re / r^3 - 1 / (re r) (eq. 4)."""
-    inside = r < re
-    phi = jnp.where(inside, re / r**3 - 1.0 / (re * r), 0.0)
-    slope = jnp.where(inside, -3.0 * re / r**4 + 1.0 / (re * r * r), 0.0)
+    """(phi, phi') with phi = w_grad(r) / r^2 (eq. 4, ``kernels.weight_gradient``)
+    and its slope -3 re / r^4 + 1 / (re r^2)."""
+    phi = kernels.weight_gradient(r, re) / r**2
+    slope = jnp.where(r < re, -3.0 * re / r**4 + 1.0 / (re * r * r), 0.0)
     return phi, slope
 
 

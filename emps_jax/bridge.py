@@ -25,6 +25,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
+
 from .config import Block, Bridge, Config, ConfigError, validate_scene
 
 FULL_SCALE = {
@@ -185,13 +187,12 @@ def _fairing_clear_of_girders(cfg: Config) -> None:
     b, l0 = cfg.bridge, cfg.numerics.l0
     girders = superstructure(cfg)[1 : 1 + 2 * b.girders]  # web, flange each
     for layer, (lo, hi) in enumerate(fairing_cells(cfg)):
+        # boxes on lattice faces share a particle where one holds the
+        # other's cell centre (the section's plane: x and the vertical)
+        centre = 0.5 * (np.asarray(lo) + np.asarray(hi))
         for k, g in enumerate(girders):
-            if (
-                lo[0] < g.max[0] - 1e-9
-                and hi[0] > g.min[0] + 1e-9
-                and lo[1] < g.max[-1] - 1e-9
-                and hi[1] > g.min[-1] + 1e-9
-            ):
+            g_lo, g_hi = np.asarray(g.min)[[0, -1]], np.asarray(g.max)[[0, -1]]
+            if np.all((centre > g_lo) & (centre < g_hi)):
                 part = "web" if k % 2 == 0 else "flange"
                 raise ConfigError(
                     f"bridge.fairing_run = {b.fairing_run} puts the fairing's particle "

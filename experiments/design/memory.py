@@ -59,6 +59,15 @@ def measure(name, fn, args, run=True, repeat=1) -> dict:
     return row
 
 
+OBJ = D.Objective(temperature=0.05)
+
+
+def f_of(setup):
+    """The smooth peak uplift of ``setup``'s rollout, f(design, params,
+    state, nbr)."""
+    return lambda d, prm, s, nb: D.objective(d, prm, s, nb, setup, OBJ)[0]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=2000)
@@ -75,13 +84,9 @@ def main() -> None:
     )
     args = ap.parse_args()
     case = common.case()
-    obj = D.Objective(temperature=0.05)
     d0 = case.default
     start = (d0, *case.start)  # design, params, state, neighbour list
     direction = D.unit("clearance")
-
-    def f_of(setup):
-        return lambda d, prm, s, nb: D.objective(d, prm, s, nb, setup, obj)[0]
 
     rows = []
     base = D.Setup.of(case, args.steps, args.chunks[0], "none")

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import common
 import jax
+from memory import f_of  # this folder's memory.py
 
 from emps_jax import design as D
 
@@ -34,11 +35,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=2000)
     args = ap.parse_args()
     case = common.case()
-    obj = D.Objective(temperature=0.05)
     start = (case.default, *case.start)
-
-    def f_of(setup):
-        return lambda d, prm, s, nb: D.objective(d, prm, s, nb, setup, obj)[0]
 
     n = args.steps
     runs = {

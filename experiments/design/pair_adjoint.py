@@ -26,26 +26,19 @@ import argparse
 import dataclasses
 import functools
 import json
-import time
+import sys
 from pathlib import Path
 
 import common
 import jax
 import jax.numpy as jnp
 
-from emps_jax import fluid
+sys.path.insert(0, str(Path(__file__).parents[1] / "bench"))
+from profile import best_ms  # noqa: E402  (experiments/bench/profile.py)
+
+from emps_jax import fluid  # noqa: E402
 
 HERE = Path(__file__).parent
-
-
-def best_ms(f, *args, repeat=30) -> float:
-    jax.block_until_ready(f(*args))
-    walls = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        jax.block_until_ready(f(*args))
-        walls.append(time.perf_counter() - t0)
-    return 1e3 * min(walls)
 
 
 def main() -> None:
@@ -101,9 +94,9 @@ def main() -> None:
             g = functools.partial(f, st)
             vjp = jax.jit(lambda *a, g=g, cot=cot: jax.vjp(g, *a)[1](cot))
             grads[label] = vjp(*fargs)
-            row[f"vjp_{label}_ms"] = best_ms(vjp, *fargs, repeat=rep)
+            row[f"vjp_{label}_ms"] = best_ms(vjp, *fargs, reps=rep)
         row["forward_ms"] = best_ms(
-            jax.jit(functools.partial(f, static)), *fargs, repeat=rep
+            jax.jit(functools.partial(f, static)), *fargs, reps=rep
         )
         row["gather_relative_difference"] = max(
             float(jnp.max(jnp.abs(u - w)) / max(float(jnp.max(jnp.abs(u))), 1e-300))
@@ -117,10 +110,10 @@ def main() -> None:
     j = jnp.minimum(idx, n - 1)
     values = jnp.ones(idx.shape, pt.x.dtype)
     out["scatter_add_ms"] = best_ms(
-        jax.jit(lambda v: jnp.zeros(n, v.dtype).at[j].add(v)), values, repeat=rep
+        jax.jit(lambda v: jnp.zeros(n, v.dtype).at[j].add(v)), values, reps=rep
     )
     out["gather_ms"] = best_ms(
-        jax.jit(lambda y: jnp.sum(y[j], axis=1)), pt.x[:, 0], repeat=rep
+        jax.jit(lambda y: jnp.sum(y[j], axis=1)), pt.x[:, 0], reps=rep
     )
     out["passes"] = table
     (HERE / "results").mkdir(exist_ok=True)
