@@ -181,12 +181,14 @@ class Probe:
     ``kind = "mean"``: the mean pressure of the fluid and wall particles
     within ``radius``; ``kind = "shepard"``: the fluid particles' pressure
     weighted by (1 - r^2/radius^2)^3 and normalised (a fluid-only
-    interpolation, the way SPH codes sample a wall pressure)."""
+    interpolation, the way SPH codes sample a wall pressure); ``kind =
+    "wall"``: the same interpolation of the wall particles' pressure (what a
+    flush-mounted transducer reads: the pressure E-MPS gives the wall)."""
 
     point: tuple[float, ...]  # m, the sensor's centre (d numbers)
-    radius: float = 0.0  # m; 0: 1.5 l0 ("mean") or 2 l0 ("shepard")
+    radius: float = 0.0  # m; 0: 1.5 l0 ("mean") or 2 l0 ("shepard", "wall")
     name: str = ""  # "": probe<k>
-    kind: str = "mean"  # "mean" or "shepard"
+    kind: str = "mean"  # "mean", "shepard" or "wall"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -246,7 +248,7 @@ BLOCK_KEYS = {
 }
 
 
-PROBE_KINDS = ("mean", "shepard")
+PROBE_KINDS = ("mean", "shepard", "wall")
 
 
 def _probes(value: Any) -> tuple[Probe, ...]:

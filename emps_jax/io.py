@@ -27,7 +27,7 @@ Layout (docs/run-file.md):
                      ``output.probe_dt`` of steps (default: one) ending at ``step``
     probes/pressure  (T, P) Pa of the ``[[output.probes]]`` sensors; attrs
                      names (P,), points (P, d) m, radii (P,) m, kinds (P,)
-                     ("mean" or "shepard"), every (steps)
+                     ("mean", "shepard" or "wall"), every (steps)
     probes/force, torque, pressure_force  (T, B, 3) of each body: (13), (14)
                      and the surface-integrated pressure (where there are bodies)
 Frames are appended and flushed after every chunk, so a killed run leaves a
@@ -228,7 +228,7 @@ class RunWriter:
                 names=list(probes.names),
                 points=probes.points,
                 radii=probes.radii,
-                kinds=["shepard" if k else "mean" for k in probes.shepard],
+                kinds=list(probes.kinds),
                 every=probes.every,
             )
             pr.create_dataset("t", shape=(0,), maxshape=(None,), dtype="f8")

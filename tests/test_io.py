@@ -241,7 +241,8 @@ def test_shepard_sensor_weights_fluid_alone_and_reads_a_linear_field_at_its_cent
     """A "shepard" sensor leaves wall particles out and, on a lattice
     symmetric about its point, reads a linear pressure field exactly at the
     point (the weights are even in r); a "mean" sensor beside it averages
-    the wall in."""
+    the wall in; a "wall" sensor reads the wall particles alone (here a
+    symmetric ring of them, so again the field at the centre)."""
     import jax.numpy as jnp
 
     from emps_jax.probes import sensor_pressures
@@ -255,18 +256,24 @@ def test_shepard_sensor_weights_fluid_alone_and_reads_a_linear_field_at_its_cent
     wall = np.isclose(x[:, 0], 0.0) & np.isclose(x[:, 1], 0.0)
     tag[wall] = Tag.WALL  # a wall particle at the centre, reading far off
     p[wall] = 1e6
+    ring = np.isclose(np.abs(x).max(axis=1), 3 * l0)  # the lattice's rim
+    tag[ring] = Tag.WALL
+    kinds = jnp.asarray([1, 0, 2])  # shepard, mean, wall (config.PROBE_KINDS)
     got = sensor_pressures(
         jnp.asarray(x),
         jnp.asarray(tag),
         jnp.asarray(p),
-        jnp.zeros((2, 2)),
-        jnp.asarray([2.5 * l0, 1.5 * l0]),
-        jnp.asarray([True, False]),
+        jnp.asarray([[0.0, 0.0], [0.0, 0.0], [3 * l0, 0.0]]),
+        jnp.asarray([2.5 * l0, 1.5 * l0, 2.5 * l0]),
+        kinds,
     )
     np.testing.assert_allclose(float(got[0]), 1000.0, rtol=1e-12)
     reach = np.sum(x**2, axis=1) < (1.5 * l0) ** 2
     np.testing.assert_allclose(float(got[1]), p[reach].mean(), rtol=1e-12)
     assert float(got[1]) > 1e5  # the mean took the wall in
+    # on the rim x = 3 l0, the wall particles in reach lie symmetric in y
+    # about the point and share its x: the linear field at the point
+    np.testing.assert_allclose(float(got[2]), 1000.0 + 2e4 * 3 * l0, rtol=1e-12)
 
 
 def test_probe_kind_is_checked_by_name():
@@ -277,7 +284,8 @@ def test_probe_kind_is_checked_by_name():
 
 
 def test_probe_defaults_and_a_file_without_kinds(tmp_path):
-    """Radius 0 means 1.5 l0 for a mean sensor and 2 l0 for a Shepard one;
+    """Radius 0 means 1.5 l0 for a mean sensor and 2 l0 for a Shepard or a
+    wall one;
     a run file written before probes had a kind reads as mean sensors."""
     from emps_jax.probes import ProbeSet
 
@@ -286,13 +294,15 @@ def test_probe_defaults_and_a_file_without_kinds(tmp_path):
         [
             "output.probes=[{point = [0.02, 0.02]}, "
             "{point = [0.02, 0.02], kind = 'shepard'}, "
-            "{point = [0.02, 0.02], kind = 'shepard', radius = 0.03}]"
+            "{point = [0.02, 0.02], kind = 'shepard', radius = 0.03}, "
+            "{point = [0.02, 0.02], kind = 'wall'}]"
         ],
     )
     ps = ProbeSet.of(cfg, 1e-4)
     l0 = cfg.numerics.l0
-    np.testing.assert_allclose(ps.radii, [1.5 * l0, 2 * l0, 0.03])
-    assert ps.shepard.tolist() == [False, True, True]
+    np.testing.assert_allclose(ps.radii, [1.5 * l0, 2 * l0, 0.03, 2 * l0])
+    assert ps.kinds == ("mean", "shepard", "shepard", "wall")
+    assert ps.codes.tolist() == [0, 1, 1, 2]
     with h5py.File(tmp_path / "old.h5", "w") as f:
         g = f.create_group("probes")
         g.attrs.update(

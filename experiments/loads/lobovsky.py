@@ -7,7 +7,9 @@ at (1.61, 0.003) m of radius 1.5 l0: the mean pressure of the fluid and wall
 particles in reach, at every step; beside it a fluid-only probe at the same
 point (kind "shepard", radius 2 l0: the fluid particles' pressure weighted
 and normalised, as SPH codes sample a wall), scored the same way under
-"fluid_probe". Against the experiment's mean curve
+"fluid_probe", and a wall probe (kind "wall": the wall particles' pressure
+within 2 l0, weighted the same way: what a flush transducer reads) under
+"wall_probe". Against the experiment's mean curve
 (``data/lobovsky_2014_H300_sensor1.csv``), over tau = t sqrt(g/H) in
 [3, 6.6] (after the impact, the quasi-static load a designer uses):
 
@@ -19,6 +21,14 @@ and normalised, as SPH codes sample a wall), scored the same way under
 
     python experiments/loads/lobovsky.py [--res 20 40 80] [--schemes paper stabilised]
         [--set KEY=VALUE ... --tag NAME]   # a variant, e.g. physics.mach=0.1
+    python experiments/loads/lobovsky.py --res 40 --schemes paper --members 8 \
+        --jitter 1e-6                      # an ensemble: seeds 1..8
+
+An ensemble's members start from the same scene with every fluid
+particle moved by up to ``--jitter`` l0 (``scene.jitter``); each keeps its
+probes' histories as 0.5 ms block means in results/lobovsky_members.json,
+and ``plot.py`` scores the mean of the members' histories: the simulated
+counterpart of the experiment's curve, itself a mean over repeats.
 
 Appends to results/lobovsky.json, variants to lobovsky_variants.json (a
 rerun skips what is there; --fresh starts over); ``plot.py`` draws the
@@ -38,7 +48,22 @@ from emps_jax import analysis
 HERE = Path(__file__).parent
 OUT = HERE / "results"
 H = 0.3  # m, column height
-SENSOR = (1.61, 0.003)
+SENSOR = (1.61, 0.003)  # m, on the downstream wall, 3 mm above the bed
+TANK = 1.61  # m, the tank's length (lobovsky_2d's scene.tank[0])
+
+
+def on_the_face(l0: float) -> tuple[float, float]:
+    """Sensor 1 on the wall as built: ``scene.build`` makes the tank a whole
+    number of l0 long (1.61 m becomes 1.6125 m at H/l0 = 40 and 1.60875 m
+    at 80), so the experiment's x = 1.61 m would sit 0.33 l0 in front of
+    the face at H/l0 = 40 and 0.33 l0 behind it, inside the wall, at 80,
+    and a reach in l0 would take in different particles at each
+    resolution. The sensor goes on the face instead."""
+    return (round(TANK / l0) * l0, SENSOR[1])
+
+
+PROBE_NAMES = ("sensor1", "fluid", "wall")  # in the order probes_at declares them
+BLOCK = 5e-4  # s, an ensemble member's probe samples (block means)
 TAU_IMPACT, PEAK = 2.43, 2.84  # the experiment's (data file)
 
 
@@ -71,12 +96,20 @@ def measure(t, p, cfg) -> dict:
     }
 
 
-def one(res: int, scheme: str, dtype: str, sets: tuple = (), tag: str = "") -> dict:
-    point = f"point = [{SENSOR[0]}, {SENSOR[1]}]"
-    probe = (
-        f"output.probes=[{{{point}, name = 'sensor1'}}, "
-        f"{{{point}, name = 'sensor1_fluid', kind = 'shepard'}}]"
+def probes_at(point) -> str:
+    """The override declaring the three readings at ``point`` (x, y) m, in
+    the order of ``PROBE_NAMES``: sensor 1 (the mean of fluid and wall
+    particles within 1.5 l0), the fluid's and the wall's Shepard sums."""
+    at = f"point = [{point[0]!r}, {point[1]!r}]"
+    return (
+        f"output.probes=[{{{at}, name = 'sensor1'}}, "
+        f"{{{at}, name = 'sensor1_fluid', kind = 'shepard'}}, "
+        f"{{{at}, name = 'sensor1_wall', kind = 'wall'}}]"
     )
+
+
+def one(res: int, scheme: str, dtype: str, sets: tuple = (), tag: str = "") -> dict:
+    probe = probes_at(SENSOR)
     cfg, sim, stats, wall, rec = store.probed_run(
         "lobovsky_2d", scheme, dtype, [f"numerics.l0={H / res}", probe, *sets]
     )
@@ -97,9 +130,71 @@ def one(res: int, scheme: str, dtype: str, sets: tuple = (), tag: str = "") -> d
         "particle_steps_per_s": round(stats["particle_steps_per_s"]),
         **measure(t, p, cfg),
         "fluid_probe": measure(t, rec["pressure"][:, 1], cfg),
+        "wall_probe": measure(t, rec["pressure"][:, 2], cfg),
+        "p_star_5ms_wall": running(
+            rec["pressure"][:, 2] / (cfg.physics.rho0 * cfg.physics.g * H), t, 0.005
+        )[::keep]
+        .round(4)
+        .tolist(),
         "tau": (t[::keep] * np.sqrt(cfg.physics.g / H)).round(5).tolist(),
         "p_star": star[::keep].round(4).tolist(),
         "p_star_5ms": running(star, t, 0.005)[::keep].round(4).tolist(),
+    }
+
+
+def member(
+    res: int, scheme: str, dtype: str, seed: int, jitter: float, sensor_x=None
+) -> dict:
+    """One member of an ensemble of the same dam break: the fluid's start
+    moved by up to ``jitter`` l0 (``scene.jitter``, seed ``seed``). Keeps each
+    probe's history as 0.5 ms block means (``output.probe_dt``), p* (T,),
+    with the sensors on the wall's face as built (``on_the_face``), or at
+    x = ``sensor_x`` m."""
+    face = on_the_face(H / res) if sensor_x is None else (sensor_x, SENSOR[1])
+    sets = [
+        f"numerics.l0={H / res}",
+        probes_at(face),
+        f"scene.jitter={jitter}",
+        f"scene.seed={seed}",
+        f"output.probe_dt={BLOCK}",
+    ]
+    cfg, sim, stats, wall, rec = store.probed_run("lobovsky_2d", scheme, dtype, sets)
+    every = max(1, round(BLOCK / sim.dt))
+    t = (rec["step"] - (every - 1) / 2) * sim.dt  # the blocks' centres
+    star = rec["pressure"] / (cfg.physics.rho0 * cfg.physics.g * H)
+    return {
+        "res": res,
+        "scheme": scheme,
+        "dtype": dtype,
+        "seed": seed,
+        "jitter": jitter,
+        "sensor": list(face),
+        "wall_s": round(wall, 1),
+        # the samples' times are t0 + k dt (kept as two numbers, not a list)
+        "t0": float(t[0]),
+        "dt": float(t[1] - t[0]),
+        **{name: star[:, k].round(4).tolist() for k, name in enumerate(PROBE_NAMES)},
+        "scores": {
+            name: measure(t, star[:, k] * cfg.physics.rho0 * cfg.physics.g * H, cfg)
+            for k, name in enumerate(PROBE_NAMES)
+        },
+    }
+
+
+def member_times(m: dict, n: int) -> np.ndarray:
+    """The first n sample times of a member, s."""
+    return m["t0"] + m["dt"] * np.arange(n)
+
+
+def ensemble_scores(members: list[dict], cfg) -> dict:
+    """The scores of the members' mean history, per probe: the simulated
+    counterpart of the experiment's curve, itself a mean over repeats."""
+    n = min(len(m[PROBE_NAMES[0]]) for m in members)
+    t = member_times(members[0], n)
+    scale = cfg.physics.rho0 * cfg.physics.g * H
+    return {
+        name: measure(t, np.mean([m[name][:n] for m in members], axis=0) * scale, cfg)
+        for name in PROBE_NAMES
     }
 
 
@@ -111,7 +206,40 @@ def main() -> None:
     ap.add_argument("--set", dest="sets", nargs="*", default=[], metavar="KEY=VALUE")
     ap.add_argument("--tag", default="", help="the variant's name (with --set)")
     ap.add_argument("--fresh", action="store_true")
+    ap.add_argument(
+        "--members",
+        type=int,
+        default=0,
+        help="an ensemble of jittered runs (seeds 1..M)",
+    )
+    ap.add_argument("--jitter", type=float, default=0.01, help="in l0, with --members")
+    ap.add_argument(
+        "--sensor-x",
+        type=float,
+        default=None,
+        help="m, with --members: the sensors there instead of on the face as built "
+        "(results/lobovsky_members_at_X.json)",
+    )
     args = ap.parse_args()
+    if args.members:
+        jobs = {
+            f"{res}|{scheme}|{args.dtype}|j{args.jitter:g}|s{seed}": {
+                "res": res,
+                "scheme": scheme,
+                "dtype": args.dtype,
+                "seed": seed,
+                "jitter": args.jitter,
+                "sensor_x": args.sensor_x,
+            }
+            for res in args.res
+            for scheme in args.schemes
+            for seed in range(1, args.members + 1)
+        }
+        # one line: the histories would take a line a number
+        at = "" if args.sensor_x is None else f"_at_{args.sensor_x:g}"
+        path = OUT / f"lobovsky_members{at}.json"
+        store.run_all(path, jobs, member, args.fresh, indent=None)
+        return
     if args.sets and not args.tag:
         ap.error("--set needs a --tag naming the variant")
     suffix = f"|{args.tag}" if args.tag else ""

@@ -3,8 +3,9 @@
 
     python experiments/loads/plot.py
 
-Writes results/lobovsky.md and .png, results/bridge_convergence.md and .png
-and results/bridge_scatter.md (whatever of the results exists).
+Writes results/lobovsky.md and .png, results/lobovsky_ensemble.md and
+.png, results/bridge_convergence.md and .png and results/bridge_scatter.md
+(whatever of the results exists).
 """
 
 from __future__ import annotations
@@ -45,6 +46,18 @@ def fluid_probe(r: dict) -> str:
     recorded before it)."""
     f = r.get("fluid_probe")
     return f"{f['rms']:.3f}, {f['bias']:+.3f}, {f['noise']:.3f}" if f else ""
+
+
+def finish_pressure_chart(fig, axes, name: str) -> None:
+    """Label and bound the p*(tau) panels ``axes`` alike, save as results/NAME."""
+    for ax in np.atleast_1d(axes):
+        ax.set_ylabel("p*")
+        ax.set_xlim(2, 7)
+        ax.set_ylim(-0.2, 4)
+        ax.legend(fontsize=7)
+    np.atleast_1d(axes)[-1].set_xlabel("tau = t sqrt(g/H)")
+    fig.tight_layout()
+    fig.savefig(OUT / name, dpi=90)
 
 
 def lobovsky() -> None:
@@ -97,13 +110,114 @@ def lobovsky() -> None:
             if r["scheme"] == scheme and "failed" not in r:
                 ax.plot(r["tau"], r["p_star_5ms"], lw=0.8, label=f"H/l0 = {r['res']}")
         ax.set_title(f"{scheme} scheme, 5 ms running mean")
-        ax.set_ylabel("p*")
-        ax.set_xlim(2, 7)
-        ax.set_ylim(-0.2, 4)
-        ax.legend(fontsize=7)
-    np.atleast_1d(axes)[-1].set_xlabel("tau = t sqrt(g/H)")
-    fig.tight_layout()
-    fig.savefig(OUT / "lobovsky.png", dpi=90)
+    finish_pressure_chart(fig, axes, "lobovsky.png")
+
+
+def lobovsky_ensemble(
+    name: str = "lobovsky_members", out: str = "lobovsky_ensemble", chart: bool = True
+):
+    """The jittered members of ``lobovsky.py --members`` (results/NAME.json):
+    each member's scores, and those of the members' mean history (the
+    counterpart of the experiment's curve, a mean over repeats), per probe
+    and per number of members averaged, in results/OUT.md (and .png with
+    ``chart``)."""
+    path = OUT / f"{name}.json"
+    if not path.exists():
+        return
+    from emps_jax import config
+
+    cfg = config.load("lobovsky_2d", [])
+    groups: dict[tuple, list] = {}
+    for r in json.loads(path.read_text()).values():
+        if "failed" not in r:
+            key = (r["res"], r["scheme"], r["dtype"], r["jitter"])
+            groups.setdefault(key, []).append(r)
+    points = sorted(
+        {
+            f"H/l0 = {r['res']}: ({r['sensor'][0]:.5f}, {r['sensor'][1]:.3f}) m"
+            if "sensor" in r
+            else f"H/l0 = {r['res']}: {lobovsky_case.SENSOR} m"
+            for rs in groups.values()
+            for r in rs
+        }
+    )
+    points = "; ".join(points)
+    lines = [
+        "Lobovsky et al. (2014) sensor 1: ensembles of the same dam break, each "
+        "member's fluid start moved by up to `jitter` l0 (`lobovsky.py --members`), "
+        "probes as 0.5 ms block means; p* after a 5 ms running mean over tau 3-6.6. "
+        "'members' gives each member's own scores as mean (min-max); 'mean of M' "
+        "scores the members' mean history. Three readings at one point: sensor 1 "
+        "(mean of fluid and wall particles within 1.5 l0), fluid (Shepard, fluid "
+        "particles within 2 l0), wall (Shepard, wall particles within 2 l0). "
+        f"Sensor points: {points}. "
+        "Experiment: a mean of repeats, peak 2.84, impact tau 2.43.",
+        "",
+        "| H/l0 | scheme | dtype | jitter, l0 | probe | scored | RMS | bias | noise "
+        "| peak (5 ms) | impact tau |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    curves = []
+    for (res, scheme, dtype, jitter), members in sorted(groups.items()):
+        members.sort(key=lambda m: m["seed"])
+        for probe in lobovsky_case.PROBE_NAMES:
+            own = [m["scores"][probe] for m in members]
+
+            def span(k, own=own, fmt="{:.3f}"):
+                v = [o[k] for o in own]
+                return (
+                    f"{fmt.format(np.mean(v))} ({fmt.format(min(v))}-"
+                    f"{fmt.format(max(v))})"
+                )
+
+            lines.append(
+                f"| {res} | {scheme} | {dtype} | {jitter:g} | {probe} | {len(members)} members "
+                f"| {span('rms')} | {span('bias', fmt='{:+.3f}')} | {span('noise')} "
+                f"| {span('peak', fmt='{:.2f}')} | {span('impact_tau')} |"
+            )
+            for m in range(2, len(members) + 1):
+                e = lobovsky_case.ensemble_scores(members[:m], cfg)[probe]
+                lines.append(
+                    f"| {res} | {scheme} | {dtype} | {jitter:g} | {probe} | mean of {m} "
+                    f"| {e['rms']:.3f} | {e['bias']:+.3f} | {e['noise']:.3f} "
+                    f"| {e['peak']:.2f} | {e['impact_tau']:.3f} |"
+                )
+        curves.append((res, scheme, jitter, members))
+    # the charts: the smallest perturbation's ensembles
+    smallest = min((c[2] for c in curves), default=0.0)
+    curves = [c for c in curves if c[2] == smallest]
+    (OUT / f"{out}.md").write_text("\n".join(lines) + "\n")
+    if not curves or not chart:
+        return
+    data = analysis.load_dataset("lobovsky_2014_H300_sensor1.csv")
+    fig, axes = plt.subplots(
+        len(curves), 1, figsize=(8, 3.0 * len(curves)), sharex=True
+    )
+    for ax, (res, scheme, jitter, members) in zip(
+        np.atleast_1d(axes), curves, strict=True
+    ):
+        n = min(len(m["sensor1"]) for m in members)
+        t = lobovsky_case.member_times(members[0], n)
+        tau = t * np.sqrt(cfg.physics.g / lobovsky_case.H)
+        width = max(1, round(0.005 / (t[1] - t[0])))
+        for k, m in enumerate(members):
+            mean5 = analysis.running_mean(np.asarray(m["sensor1"][:n]), width)
+            label = "sensor 1, each member" if k == 0 else None
+            ax.plot(tau, mean5, color="0.75", lw=0.6, label=label)
+        for probe, colour in (("sensor1", "C3"), ("wall", "C0")):
+            mean = np.mean([m[probe][:n] for m in members], axis=0)
+            ax.plot(
+                tau,
+                analysis.running_mean(mean, width),
+                colour,
+                lw=1.1,
+                label=f"{probe}, mean of {len(members)}",
+            )
+        ax.plot(data["tau"], data["p_star"], "k-", lw=1.5, label="experiment (mean)")
+        ax.set_title(
+            f"H/l0 = {res}, {scheme} scheme, jitter {jitter:g} l0, 5 ms running mean"
+        )
+    finish_pressure_chart(fig, axes, f"{out}.png")
 
 
 def bridge() -> None:
@@ -265,5 +379,9 @@ def scatter() -> None:
 
 if __name__ == "__main__":
     lobovsky()
+    lobovsky_ensemble()
+    # the same ensembles with the sensors at the experiment's x = 1.61 m,
+    # off the face as built (lobovsky.on_the_face)
+    lobovsky_ensemble("lobovsky_members_at_1.61", "lobovsky_ensemble_at_1.61", False)
     bridge()
     scatter()

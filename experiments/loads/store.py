@@ -14,10 +14,17 @@ from emps_jax import config
 from emps_jax.rollout import Simulation
 
 
-def run_all(path: Path, jobs: dict[str, dict], run: Callable, fresh: bool) -> dict:
+def run_all(
+    path: Path,
+    jobs: dict[str, dict],
+    run: Callable,
+    fresh: bool,
+    indent: int | None = 1,
+) -> dict:
     """run(**jobs[key]) for every key not yet in ``path`` (all with
     ``fresh``); a run that raises is stored as its arguments and the error
-    (an unstable setting is a result too). Prints each run's scalars."""
+    (an unstable setting is a result too). Prints each run's scalars.
+    ``indent``: of the JSON written (None: one line)."""
     path.parent.mkdir(exist_ok=True)
     if fresh or not path.exists():
         path.write_text("{}")
@@ -32,7 +39,7 @@ def run_all(path: Path, jobs: dict[str, dict], run: Callable, fresh: bool) -> di
         # what another process running beside this one wrote is kept
         latest = json.loads(path.read_text()) if path.exists() else {}
         done = latest | {k: v for k, v in done.items() if k not in latest or k == key}
-        path.write_text(json.dumps(done, indent=1))
+        path.write_text(json.dumps(done, indent=indent))
         shown = {k: v for k, v in done[key].items() if not isinstance(v, list)}
         print(key, json.dumps(shown), flush=True)
     return done
