@@ -44,8 +44,8 @@ class ProbeSet:
     @classmethod
     def of(cls, cfg: Config, dt: float) -> ProbeSet:
         """The sensors of ``cfg.output`` (radius 0: 1.5 l0 for "mean", 2 l0
-        for "shepard" and "wall"), sampled every ``output.probe_dt`` (0: every step of
-        ``dt`` s)."""
+        for "shepard" and "wall"), sampled every ``output.probe_dt`` (0:
+        every step of ``dt`` s)."""
         out, l0, dim = cfg.output, cfg.numerics.l0, cfg.scene.dim
         names = tuple(p.name or f"probe{k}" for k, p in enumerate(out.probes))
         points = np.array([p.point for p in out.probes], float).reshape(-1, dim)
@@ -112,18 +112,14 @@ def sensor_sums(x, tag, p, points, radii, codes=None):
     fluid, wall = tag == Tag.FLUID, tag == Tag.WALL
     d2 = jnp.sum((x[None, :, :] - points[:, None, :]) ** 2, axis=2)  # (P, N)
     q2 = d2 / (radii * radii)[:, None]
-    smooth = jnp.clip(1.0 - q2, 0.0, None) ** 3
-    flat = jnp.where(q2 < 1.0, 1.0, 0.0)
-    code = codes[:, None]
-    weight = jnp.where(
-        code == PROBE_KINDS.index("mean"),
-        jnp.where((fluid | wall)[None, :], flat, 0.0),
-        jnp.where(
-            code == PROBE_KINDS.index("shepard"),
-            jnp.where(fluid[None, :], smooth, 0.0),
-            jnp.where(wall[None, :], smooth, 0.0),
-        ),
+    mean = (codes == PROBE_KINDS.index("mean"))[:, None]
+    shepard = (codes == PROBE_KINDS.index("shepard"))[:, None]
+    # which particles a sensor counts, and how it weights them
+    counted = jnp.where(mean, fluid | wall, jnp.where(shepard, fluid, wall))
+    shape = jnp.where(
+        mean, jnp.where(q2 < 1.0, 1.0, 0.0), jnp.clip(1.0 - q2, 0.0, None) ** 3
     )
+    weight = jnp.where(counted, shape, 0.0)
     # masked, not multiplied: 0 * inf would spoil every sensor
     total = jnp.sum(jnp.where(weight > 0, weight * p[None, :], 0.0), axis=1)
     return total, jnp.sum(weight, axis=1)

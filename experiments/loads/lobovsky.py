@@ -131,11 +131,6 @@ def one(res: int, scheme: str, dtype: str, sets: tuple = (), tag: str = "") -> d
         **measure(t, p, cfg),
         "fluid_probe": measure(t, rec["pressure"][:, 1], cfg),
         "wall_probe": measure(t, rec["pressure"][:, 2], cfg),
-        "p_star_5ms_wall": running(
-            rec["pressure"][:, 2] / (cfg.physics.rho0 * cfg.physics.g * H), t, 0.005
-        )[::keep]
-        .round(4)
-        .tolist(),
         "tau": (t[::keep] * np.sqrt(cfg.physics.g / H)).round(5).tolist(),
         "p_star": star[::keep].round(4).tolist(),
         "p_star_5ms": running(star, t, 0.005)[::keep].round(4).tolist(),
@@ -175,7 +170,7 @@ def member(
         "dt": float(t[1] - t[0]),
         **{name: star[:, k].round(4).tolist() for k, name in enumerate(PROBE_NAMES)},
         "scores": {
-            name: measure(t, star[:, k] * cfg.physics.rho0 * cfg.physics.g * H, cfg)
+            name: measure(t, rec["pressure"][:, k], cfg)
             for k, name in enumerate(PROBE_NAMES)
         },
     }
@@ -235,9 +230,9 @@ def main() -> None:
             for scheme in args.schemes
             for seed in range(1, args.members + 1)
         }
-        # one line: the histories would take a line a number
         at = "" if args.sensor_x is None else f"_at_{args.sensor_x:g}"
         path = OUT / f"lobovsky_members{at}.json"
+        # one line: the histories would take a line a number
         store.run_all(path, jobs, member, args.fresh, indent=None)
         return
     if args.sets and not args.tag:

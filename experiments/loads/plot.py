@@ -132,16 +132,15 @@ def lobovsky_ensemble(
         if "failed" not in r:
             key = (r["res"], r["scheme"], r["dtype"], r["jitter"])
             groups.setdefault(key, []).append(r)
-    points = sorted(
-        {
-            f"H/l0 = {r['res']}: ({r['sensor'][0]:.5f}, {r['sensor'][1]:.3f}) m"
-            if "sensor" in r
-            else f"H/l0 = {r['res']}: {lobovsky_case.SENSOR} m"
-            for rs in groups.values()
-            for r in rs
-        }
+    points = "; ".join(
+        sorted(
+            {
+                f"H/l0 = {r['res']}: ({r['sensor'][0]:.5f}, {r['sensor'][1]:.3f}) m"
+                for rs in groups.values()
+                for r in rs
+            }
+        )
     )
-    points = "; ".join(points)
     lines = [
         "Lobovsky et al. (2014) sensor 1: ensembles of the same dam break, each "
         "member's fluid start moved by up to `jitter` l0 (`lobovsky.py --members`), "
@@ -199,16 +198,15 @@ def lobovsky_ensemble(
         n = min(len(m["sensor1"]) for m in members)
         t = lobovsky_case.member_times(members[0], n)
         tau = t * np.sqrt(cfg.physics.g / lobovsky_case.H)
-        width = max(1, round(0.005 / (t[1] - t[0])))
         for k, m in enumerate(members):
-            mean5 = analysis.running_mean(np.asarray(m["sensor1"][:n]), width)
+            mean5 = lobovsky_case.running(np.asarray(m["sensor1"][:n]), t, 0.005)
             label = "sensor 1, each member" if k == 0 else None
             ax.plot(tau, mean5, color="0.75", lw=0.6, label=label)
         for probe, colour in (("sensor1", "C3"), ("wall", "C0")):
             mean = np.mean([m[probe][:n] for m in members], axis=0)
             ax.plot(
                 tau,
-                analysis.running_mean(mean, width),
+                lobovsky_case.running(mean, t, 0.005),
                 colour,
                 lw=1.1,
                 label=f"{probe}, mean of {len(members)}",
