@@ -28,7 +28,9 @@ class SceneParticles:
     the floor (for u_max); body: (N,) int32, the rigid body of each particle
     (-1 for none), in the order of ``scene.bodies`` and then the bridge's
     superstructure; densities: kg/m^3 of each body (the superstructure's from
-    its mass per length and its particle count)."""
+    its mass per length and its particle count); tank: (d,) m, the inner sizes
+    as built, each ``scene.tank[k]`` rounded to a whole number of l0 (the
+    walls' faces lie on the lattice's cell faces; ``tank_notes``)."""
 
     x: np.ndarray
     tag: np.ndarray
@@ -37,6 +39,7 @@ class SceneParticles:
     fluid_height: float
     body: np.ndarray
     densities: tuple[float, ...] = ()  # kg/m^3 of each body
+    tank: tuple[float, ...] = ()  # m, the inner sizes as built
 
     @property
     def counts(self) -> dict[str, int]:
@@ -196,5 +199,30 @@ def build(cfg: Config, extra_bodies=(), extra_masses=()) -> SceneParticles:
     domain_hi[-1] = max(domain_hi[-1], inner[-1] * l0 + headroom)
     height = fluid_height(cfg)
     return SceneParticles(
-        x, tag, domain_lo, domain_hi, float(height), ids, tuple(densities)
+        x,
+        tag,
+        domain_lo,
+        domain_hi,
+        float(height),
+        ids,
+        tuple(densities),
+        tuple(n * l0 for n in inner),
     )
+
+
+def tank_notes(cfg: Config, sp: SceneParticles) -> list[str]:
+    """One line for each side of ``scene.tank`` that the lattice moved: the
+    tank is built a whole number of l0 long on each axis, so a side of
+    1.61 m at l0 = 7.5 mm becomes 215 l0 = 1.6125 m, and a probe or body
+    placed against the nominal far wall sits 2.5 mm off its face as built."""
+    l0 = cfg.numerics.l0
+    notes = []
+    for k, (asked, built) in enumerate(zip(cfg.scene.tank, sp.tank, strict=True)):
+        if abs(built - asked) > 1e-6 * l0:
+            notes.append(
+                f"scene.tank[{k}] = {asked:g} m is built {built:.6g} m "
+                f"({round(built / l0)} l0, {built - asked:+.3g} m): the walls lie "
+                f"on whole l0; choose a multiple of numerics.l0 = {l0:g} m, or "
+                "place wall-referenced points at the built face"
+            )
+    return notes
