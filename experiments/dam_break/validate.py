@@ -51,6 +51,7 @@ def main():
             f"{rms_best:.3f} (shift {shift:.3f} in T), {wall:.0f} s"
         )
     out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=1))
     lines = [
         "| a/l0 | particles | RMS no shift | RMS shifted | shift in T | wall s |",
