@@ -16,8 +16,10 @@ within 2 l0, weighted the same way: what a flush transducer reads) under
 * rms, bias: RMS and mean of p*_sim - p*_exp after a 5 ms running mean;
 * noise: standard deviation of the 5 ms running mean around its own 50 ms
   running mean (noise_raw: of the per-step signal);
-* peak (of the 5 ms mean, and of the 1 ms mean) against 2.84, and the
-  impact time, the first tau with p* > 0.5, against 2.43.
+* peak of the 5 ms, 1 ms and 0.5 ms running means, each against the
+  experiment's curve under the same mean (``experiment_peak``: 2.46, 2.68,
+  2.76; 2.84 unfiltered), and the impact time, the first tau with p* > 0.5
+  (of the 5 ms mean), against 2.43.
 
     python experiments/loads/lobovsky.py [--res 20 40 80] [--schemes paper stabilised]
         [--set KEY=VALUE ... --tag NAME]   # a variant, e.g. physics.mach=0.1
@@ -48,6 +50,7 @@ from emps_jax import analysis
 HERE = Path(__file__).parent
 OUT = HERE / "results"
 H = 0.3  # m, column height
+G = 9.81  # m/s^2, as lobovsky_2d's physics.g (the experiment's tau)
 SENSOR = (1.61, 0.003)  # m, on the downstream wall, 3 mm above the bed
 TANK = 1.61  # m, the tank's length (lobovsky_2d's scene.tank[0])
 
@@ -73,12 +76,36 @@ def running(y, t, window):
     return analysis.running_mean(y, width)
 
 
+def experiment_mean(window: float) -> tuple[np.ndarray, np.ndarray]:
+    """The experiment's mean curve after a centred running mean over
+    ``window`` s: tau (T,) and p* (T,), like for like with a simulated
+    history read after the same mean. The digitised curve is taken as
+    piecewise linear in time (where two points share a tau, a vertical
+    step), sampled at window / 100 for the mean."""
+    data = analysis.load_dataset("lobovsky_2014_H300_sensor1.csv")
+    t = data["tau"] / np.sqrt(G / H)
+    fine = np.arange(t[0], t[-1], window / 100)
+    mean = running(np.interp(fine, t, data["p_star"]), fine, window)
+    return fine * np.sqrt(G / H), mean
+
+
+def experiment_peak(window: float) -> float:
+    """The peak p* of the experiment's mean curve after a ``window`` s
+    running mean (``experiment_mean``; 0: its largest point, 2.84)."""
+    if window <= 0:
+        return float(
+            analysis.load_dataset("lobovsky_2014_H300_sensor1.csv")["p_star"].max()
+        )
+    return float(experiment_mean(window)[1].max())
+
+
 def measure(t, p, cfg) -> dict:
     """The scores of a sensor history p (T,) Pa at times t (T,) s."""
     g, rho = cfg.physics.g, cfg.physics.rho0
     tau = t * np.sqrt(g / H)
     star = p / (rho * g * H)
     mean5, mean1 = running(star, t, 0.005), running(star, t, 0.001)
+    mean05 = running(star, t, 0.0005)  # the samples, for 0.5 ms block means
     slow = running(mean5, t, 0.050)
     data = analysis.load_dataset("lobovsky_2014_H300_sensor1.csv")
     after = (data["tau"] >= 3.0) & (data["tau"] <= 6.6)
@@ -92,6 +119,7 @@ def measure(t, p, cfg) -> dict:
         "noise_raw": float(np.std((star - slow)[window])),
         "peak": float(mean5.max()),
         "peak_1ms": float(mean1.max()),
+        "peak_05ms": float(mean05.max()),
         "impact_tau": float(tau[wet[0]]) if wet.size else float("nan"),
     }
 

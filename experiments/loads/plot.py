@@ -75,7 +75,9 @@ def lobovsky() -> None:
     runs = [r for r in every if not r.get("sets")]  # the charts: the defaults
     lines = [
         "Lobovsky et al. (2014) sensor 1, p* = p / (rho g H), tau 3-6.6, after a 5 ms "
-        "running mean (`lobovsky.py`); experiment: peak 2.84, impact tau 2.43.",
+        "running mean (`lobovsky.py`); experiment: peak 2.84 unfiltered, "
+        f"{lobovsky_case.experiment_peak(0.005):.2f} after the same 5 ms mean and "
+        f"{lobovsky_case.experiment_peak(0.001):.2f} after a 1 ms mean, impact tau 2.43.",
         "",
         "| H/l0 | scheme | variant | dtype | particles | RMS | bias | noise (5 ms mean) "
         "| noise (per step) | noise peak Hz | noise in 20-120 Hz | peak (5 ms) "
@@ -141,6 +143,10 @@ def lobovsky_ensemble(
             }
         )
     )
+    peaks = ", ".join(
+        f"{lobovsky_case.experiment_peak(w):.2f} ({w * 1e3:g} ms)"
+        for w in (0.005, 0.001, 0.0005)
+    )
     lines = [
         "Lobovsky et al. (2014) sensor 1: ensembles of the same dam break, each "
         "member's fluid start moved by up to `jitter` l0 (`lobovsky.py --members`), "
@@ -150,17 +156,20 @@ def lobovsky_ensemble(
         "(mean of fluid and wall particles within 1.5 l0), fluid (Shepard, fluid "
         "particles within 2 l0), wall (Shepard, wall particles within 2 l0). "
         f"Sensor points: {points}. "
-        "Experiment: a mean of repeats, peak 2.84, impact tau 2.43.",
+        "Experiment: a mean of repeats, impact tau 2.43, peak 2.84 unfiltered; "
+        "the peaks after the same running means as the simulated ones: "
+        f"{peaks}.",
         "",
         "| H/l0 | scheme | dtype | jitter, l0 | probe | scored | RMS | bias | noise "
-        "| peak (5 ms) | impact tau |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| peak (5 ms) | peak (1 ms) | peak (0.5 ms) | impact tau |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     curves = []
     for (res, scheme, dtype, jitter), members in sorted(groups.items()):
         members.sort(key=lambda m: m["seed"])
         for probe in lobovsky_case.PROBE_NAMES:
-            own = [m["scores"][probe] for m in members]
+            # each member scored from its history, as the means are
+            own = [lobovsky_case.ensemble_scores([m], cfg)[probe] for m in members]
 
             def span(k, own=own, fmt="{:.3f}"):
                 v = [o[k] for o in own]
@@ -172,14 +181,16 @@ def lobovsky_ensemble(
             lines.append(
                 f"| {res} | {scheme} | {dtype} | {jitter:g} | {probe} | {len(members)} members "
                 f"| {span('rms')} | {span('bias', fmt='{:+.3f}')} | {span('noise')} "
-                f"| {span('peak', fmt='{:.2f}')} | {span('impact_tau')} |"
+                f"| {span('peak', fmt='{:.2f}')} | {span('peak_1ms', fmt='{:.2f}')} "
+                f"| {span('peak_05ms', fmt='{:.2f}')} | {span('impact_tau')} |"
             )
             for m in range(2, len(members) + 1):
                 e = lobovsky_case.ensemble_scores(members[:m], cfg)[probe]
                 lines.append(
                     f"| {res} | {scheme} | {dtype} | {jitter:g} | {probe} | mean of {m} "
                     f"| {e['rms']:.3f} | {e['bias']:+.3f} | {e['noise']:.3f} "
-                    f"| {e['peak']:.2f} | {e['impact_tau']:.3f} |"
+                    f"| {e['peak']:.2f} | {e['peak_1ms']:.2f} | {e['peak_05ms']:.2f} "
+                    f"| {e['impact_tau']:.3f} |"
                 )
         curves.append((res, scheme, jitter, members))
     # the charts: the smallest perturbation's ensembles
@@ -189,6 +200,7 @@ def lobovsky_ensemble(
     if not curves or not chart:
         return
     data = analysis.load_dataset("lobovsky_2014_H300_sensor1.csv")
+    smoothed = lobovsky_case.experiment_mean(0.005)
     fig, axes = plt.subplots(
         len(curves), 1, figsize=(8, 3.0 * len(curves)), sharex=True
     )
@@ -212,6 +224,7 @@ def lobovsky_ensemble(
                 label=f"{probe}, mean of {len(members)}",
             )
         ax.plot(data["tau"], data["p_star"], "k-", lw=1.5, label="experiment (mean)")
+        ax.plot(*smoothed, "k--", lw=0.9, label="experiment, 5 ms running mean")
         ax.set_title(
             f"H/l0 = {res}, {scheme} scheme, jitter {jitter:g} l0, 5 ms running mean"
         )
