@@ -102,6 +102,13 @@ def _cells(size: float, l0: float, where: str) -> int:
     return n
 
 
+def built_length(size: float, l0: float, where: str = "size") -> float:
+    """The length, m, that ``build`` makes of a tank side of ``size`` m: a
+    whole number of l0 (1.61 m at l0 = 7.5 mm is 1.6125 m), so that points
+    meant for a wall can go on its face as built."""
+    return _cells(size, l0, where) * l0
+
+
 def build(cfg: Config, extra_bodies=(), extra_masses=()) -> SceneParticles:
     """All particles of ``cfg.scene`` at spacing ``cfg.numerics.l0``.
 

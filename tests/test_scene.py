@@ -112,7 +112,7 @@ def test_too_large_a_jitter_is_refused_by_name():
 def test_the_tank_is_built_whole_l0_long_and_a_moved_side_is_named():
     """1.61 m at l0 = 7.5 mm is 214.67 l0: the far wall's face lands at
     215 l0 = 1.6125 m, its first wall particles half a spacing beyond."""
-    from emps_jax.scene import tank_notes
+    from emps_jax.scene import built_length, tank_notes
 
     l0 = 0.0075
     block = {"min": [0, 0], "max": [0.6, 0.3]}
@@ -121,6 +121,7 @@ def test_the_tank_is_built_whole_l0_long_and_a_moved_side_is_named():
     )
     sp = build(cfg)
     np.testing.assert_allclose(sp.tank, [215 * l0, 80 * l0])
+    assert built_length(1.61, l0) == sp.tank[0]  # what lobovsky.on_the_face uses
     walls = sp.x[(sp.tag == Tag.WALL) & (sp.x[:, 0] > 1.0) & (sp.x[:, 1] > 0)]
     np.testing.assert_allclose(walls[:, 0].min(), 215.5 * l0)
     (note,) = tank_notes(cfg, sp)  # the height, 80 l0, is exact

@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 import store
 
-from emps_jax import analysis
+from emps_jax import analysis, scene
 
 HERE = Path(__file__).parent
 OUT = HERE / "results"
@@ -62,7 +62,7 @@ def on_the_face(l0: float) -> tuple[float, float]:
     the face at H/l0 = 40 and 0.33 l0 behind it, inside the wall, at 80,
     and a reach in l0 would take in different particles at each
     resolution. The sensor goes on the face instead."""
-    return (round(TANK / l0) * l0, SENSOR[1])
+    return (scene.built_length(TANK, l0, "scene.tank[0]"), SENSOR[1])
 
 
 PROBE_NAMES = ("sensor1", "fluid", "wall")  # in the order probes_at declares them
