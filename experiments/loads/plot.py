@@ -115,6 +115,24 @@ def lobovsky() -> None:
     finish_pressure_chart(fig, axes, "lobovsky.png")
 
 
+def band_correlations(members: list[dict], cfg) -> np.ndarray:
+    """Pairwise correlation coefficients of the members' sensor-1 fluctuation
+    (the 5 ms running mean minus the 50 ms one) over tau 3-6.6: near zero
+    when the members' noise is unrelated, the case in which the mean of M
+    members is quieter by 1/sqrt(M). Shape (M (M - 1) / 2,)."""
+    n = min(len(m["sensor1"]) for m in members)
+    t = lobovsky_case.member_times(members[0], n)
+    tau = t * np.sqrt(cfg.physics.g / lobovsky_case.H)
+    window = (tau >= 3.0) & (tau <= 6.6)
+    bands = []
+    for m in members:
+        y = np.asarray(m["sensor1"][:n])
+        fast = lobovsky_case.running(y, t, 0.005)
+        bands.append((fast - lobovsky_case.running(y, t, 0.05))[window])
+    c = np.corrcoef(np.asarray(bands))
+    return c[np.triu_indices(len(members), 1)]
+
+
 def lobovsky_ensemble(
     name: str = "lobovsky_members", out: str = "lobovsky_ensemble", chart: bool = True
 ):
@@ -164,7 +182,7 @@ def lobovsky_ensemble(
         "| peak (5 ms) | peak (1 ms) | peak (0.5 ms) | impact tau |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    curves = []
+    curves, notes = [], []
     for (res, scheme, dtype, jitter), members in sorted(groups.items()):
         members.sort(key=lambda m: m["seed"])
         for probe in lobovsky_case.PROBE_NAMES:
@@ -193,6 +211,15 @@ def lobovsky_ensemble(
                     f"| {e['impact_tau']:.3f} |"
                 )
         curves.append((res, scheme, jitter, members))
+        if len(members) > 1:
+            c = band_correlations(members, cfg)
+            notes.append(
+                f"H/l0 = {res}, {scheme}, {dtype}, jitter {jitter:g}: the {c.size} "
+                "pairwise correlations of the members' sensor-1 5-50 ms band "
+                f"(tau 3-6.6) lie in [{c.min():+.2f}, {c.max():+.2f}], mean "
+                f"{c.mean():+.3f}."
+            )
+    lines += ["", *notes] if notes else []
     # the charts: the smallest perturbation's ensembles
     smallest = min((c[2] for c in curves), default=0.0)
     curves = [c for c in curves if c[2] == smallest]
