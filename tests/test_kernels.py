@@ -226,6 +226,30 @@ def test_predictor_and_gradient_passes_store_nothing_per_pair():
     assert _stored_pair_arrays(gradient, args + (pt.x[:, 0] * 1e3,), pairs) == []
 
 
+def test_stabilised_pass_stores_nothing_per_pair():
+    """The stabilised scheme's one pass (gradient, density diffusion and
+    shifting sums, ``fluid.stabilised_sums``) compiles to one loop over the
+    pairs, as the paper's gradient pass does: its cost over the paper step
+    is the remedies' arithmetic, not values stored between loops."""
+    from emps_jax import config, fluid
+    from emps_jax.rollout import Simulation
+
+    sets = ["numerics.l0=0.002", "numerics.dtype=float32", "numerics.scheme=stabilised"]
+    sim = Simulation.from_config(config.load("dam_break_2d", sets))
+    pt, st = sim.state.particles, sim.static
+    assert st.continuity and st.diffusion and st.shifting  # every term on
+    nbr = sim.neighbours.allocate(pt.x)
+    moving, _ = fluid.row_counts(np.asarray(pt.tag))
+    pairs = moving * nbr.idx.shape[1]
+
+    def stabilised(params, x, n, pr, idx, tag):
+        return fluid.stabilised_sums(st, params, x, n, pr, idx, tag)
+
+    args = (sim.params, pt.x, pt.x[:, 1] + 1.0, pt.x[:, 0] * 1e3, nbr.idx, pt.tag)
+    assert pt.x.dtype == jnp.float32
+    assert _stored_pair_arrays(stabilised, args, pairs) == []
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 def test_corrected_gradient_does_not_see_the_pressure_level_on_a_disordered_cloud(dim):
     """On a shaken lattice (2)'s P_i + P_j term errs in proportion to the

@@ -37,6 +37,12 @@ SCHEMES = {
     "paper": [],
     "stabilised": ["numerics.scheme=stabilised"],
     "paper, corrected gradient": ["numerics.gradient=corrected"],
+    # where the stabilised step's extra cost goes: each remedy left out
+    "stabilised, no shifting": ["numerics.scheme=stabilised", "numerics.shifting=0"],
+    "stabilised, no diffusion": [
+        "numerics.scheme=stabilised",
+        "numerics.density_diffusion=0",
+    ],
 }
 
 
@@ -110,11 +116,25 @@ def main() -> None:
         "rounds": args.rounds,
         "platform": jax.devices()[0].platform,
         "cores": os.cpu_count(),
+        "cpu": cpu_model(),
     }
     (HERE / "schemes.json").write_text(
         json.dumps({"meta": meta, "rows": rows}, indent=1)
     )
     print(write(rows, meta))
+
+
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo), "unknown" where none is given:
+    the ratios depend on it (1.25x on one 2-core machine, 1.46-1.50x on
+    another, in CHANGELOG.md)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return "unknown"
 
 
 def done_rounds(done) -> dict:
@@ -132,7 +152,8 @@ def write(rows: list[dict], meta: dict) -> str:
         r.setdefault("fluid", fluid_count(r["case"]))
     lines = [
         f"One step at rest, float32, in turns in one process, {meta['rounds']} rounds "
-        f"(best of 3 each), {meta['platform']}, {meta['cores']} cores:",
+        f"(best of 3 each), {meta['platform']}, {meta['cores']} cores, "
+        f"{meta.get('cpu', 'CPU not recorded')}:",
         "",
         "| case | scheme | particles | fluid | best ms | median ms | x paper (best) "
         "| x paper (median of rounds) | M particle-steps/s | M fluid particle-steps/s |",
