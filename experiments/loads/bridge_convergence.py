@@ -81,8 +81,11 @@ def scores(t, force, weight, dt) -> dict:
     return out
 
 
-def one(l0_mm: float, dtype: str, scheme: str, sets: tuple = ()) -> dict:
-    """The held deck's loads of one run (``sets``: more overrides)."""
+def one(
+    l0_mm: float, dtype: str, scheme: str, sets: tuple = (), on_frames=None
+) -> dict:
+    """The held deck's loads of one run (``sets``: more overrides;
+    ``on_frames``: handed each chunk of 10 ms frames)."""
     overrides = [
         f"numerics.l0={l0_mm / 1000}",
         "bridge.bearing_capacity=1e9",
@@ -90,7 +93,7 @@ def one(l0_mm: float, dtype: str, scheme: str, sets: tuple = ()) -> dict:
         *sets,
     ]
     cfg, sim, stats, wall, rec = store.probed_run(
-        "bridge_section_2d", scheme, dtype, overrides
+        "bridge_section_2d", scheme, dtype, overrides, on_frames
     )
     deck = -1  # the bridge deck is the last body
     force = rec["force"][:, deck, :2]

@@ -34,16 +34,20 @@ def member(l0_mm: float, dtype: str, scheme: str, jitter: float, seed: int) -> d
     return scalars | {"jitter": jitter, "seed": seed}
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def member_arguments(ap: argparse.ArgumentParser, members: int) -> None:
+    """The options that pick the members: l0s, how many, jitter, scheme, dtype."""
     ap.add_argument("--l0", type=float, nargs="+", default=[8])
-    ap.add_argument("--members", type=int, default=6)
+    ap.add_argument("--members", type=int, default=members)
     ap.add_argument("--jitter", type=float, default=1e-6)
     ap.add_argument("--scheme", default="paper")
     ap.add_argument("--dtype", default="float64")
     ap.add_argument("--fresh", action="store_true")
-    args = ap.parse_args()
-    jobs = {
+
+
+def member_jobs(args) -> dict[str, dict]:
+    """The members of ``member_arguments``' choice, keyed
+    "l0|dtype|scheme|jitter|seed", seeds 1..members: ``member``'s arguments."""
+    return {
         f"{l0:g}|{args.dtype}|{args.scheme}|{args.jitter:g}|{seed}": {
             "l0_mm": l0,
             "dtype": args.dtype,
@@ -54,7 +58,13 @@ def main() -> None:
         for l0 in args.l0
         for seed in range(1, args.members + 1)
     }
-    store.run_all(OUT / "bridge_scatter.json", jobs, member, args.fresh)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    member_arguments(ap, members=6)
+    args = ap.parse_args()
+    store.run_all(OUT / "bridge_scatter.json", member_jobs(args), member, args.fresh)
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ matplotlib.use("Agg")
 import lobovsky as lobovsky_case  # noqa: E402  (this folder's lobovsky.py)
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from bore_at_deck import LOADED  # noqa: E402  (s, while the bridge deck is loaded)
 
 from emps_jax import analysis  # noqa: E402
 
@@ -317,6 +318,27 @@ def bridge() -> None:
                 + " | "
                 + " | ".join(f"{x['longest_over_ms']:.2f}" for x in f)
                 + " |"
+            )
+    lines += [
+        "",
+        "The uplift's level and its swings while the deck is loaded (t = "
+        f"{LOADED[0]:g}-{LOADED[1]:g} s), from the raw history's 0.5 ms means: "
+        "their mean, their standard deviation and their largest value, in W. "
+        "F_d = 0.5 W: the overshoot impulse is what the swings carry above it.",
+        "",
+        "| scheme | dtype | l0 mm | estimate | mean F_v | std | largest |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in runs:
+        if "t" not in r:
+            continue
+        t = np.asarray(r["t"])
+        loaded = (t >= LOADED[0]) & (t <= LOADED[1])
+        for est, key in (("momentum", "fv_raw"), ("surface", "fv_surface")):
+            fv = np.asarray(r[key])[loaded]
+            lines.append(
+                f"| {r['scheme']} | {r['dtype']} | {r['l0_mm']:g} | {est} "
+                f"| {fv.mean():+.3f} | {fv.std():.3f} | {fv.max():+.2f} |"
             )
     (OUT / "bridge_convergence.md").write_text("\n".join(lines) + "\n")
     fig, axes = plt.subplots(1, 3, figsize=(14, 3.6))

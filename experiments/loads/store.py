@@ -45,9 +45,13 @@ def run_all(
     return done
 
 
-def probed_run(case: str, scheme: str, dtype: str, overrides: list[str]):
+def probed_run(
+    case: str, scheme: str, dtype: str, overrides: list[str], on_frames=None
+):
     """Run ``case`` with ``overrides`` in ``scheme`` and ``dtype``, frames
-    every 10 ms and no plot, collecting its step-rate records.
+    every 10 ms and no plot, collecting its step-rate records; each chunk
+    of frames (an ``io.Frame``) goes to ``on_frames`` where one is given
+    (the run is the same with or without it).
 
     Returns (cfg, sim, stats, wall seconds, records): records maps each
     probe key ("step", "pressure", "force", ...) to the whole run's samples
@@ -66,7 +70,7 @@ def probed_run(case: str, scheme: str, dtype: str, overrides: list[str]):
     sim = Simulation.from_config(cfg)
     samples = []
     t0 = time.perf_counter()
-    stats = sim.run(on_probes=samples.append, progress=False)
+    stats = sim.run(on_frames=on_frames, on_probes=samples.append, progress=False)
     wall = time.perf_counter() - t0
     records = {k: np.concatenate([s[k] for s in samples]) for k in samples[0]}
     return cfg, sim, stats, wall, records
