@@ -126,7 +126,7 @@ def main() -> None:
 
 def cpu_model() -> str:
     """The CPU's model name (/proc/cpuinfo), "unknown" where none is given:
-    the ratios depend on it (1.25x on one 2-core machine, 1.46-1.50x on
+    the ratios depend on it (1.25x on one 2-core machine, 1.45-1.50x on
     another, in CHANGELOG.md)."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():

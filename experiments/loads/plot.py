@@ -118,7 +118,8 @@ def lobovsky() -> None:
 
 def band_correlations(members: list[dict], cfg) -> np.ndarray:
     """Pairwise correlation coefficients of the members' sensor-1 fluctuation
-    (the 5 ms running mean minus the 50 ms one) over tau 3-6.6: near zero
+    over tau 3-6.6, the band the noise score measures (``lobovsky.measure``:
+    the 5 ms running mean minus its own 50 ms running mean): near zero
     when the members' noise is unrelated, the case in which the mean of M
     members is quieter by 1/sqrt(M). Shape (M (M - 1) / 2,)."""
     n = min(len(m["sensor1"]) for m in members)
@@ -129,7 +130,7 @@ def band_correlations(members: list[dict], cfg) -> np.ndarray:
     for m in members:
         y = np.asarray(m["sensor1"][:n])
         fast = lobovsky_case.running(y, t, 0.005)
-        bands.append((fast - lobovsky_case.running(y, t, 0.05))[window])
+        bands.append((fast - lobovsky_case.running(fast, t, 0.05))[window])
     c = np.corrcoef(np.asarray(bands))
     return c[np.triu_indices(len(members), 1)]
 
