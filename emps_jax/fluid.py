@@ -346,11 +346,18 @@ def stabilised_sums(static: Static, params: Params, x_star, n, p, idx, tag) -> d
 
 def surface_treated(grad_c, div_r, fluid, surface, dim: int):
     """The shifting direction with Lind et al. (2012)'s free-surface
-    treatment: 0 at the surface (div r < ``surface``); near it (div r below
-    the midpoint of ``surface`` and the bulk value d) only the part of grad C
-    tangential to the surface, whose normal is -grad C / |grad C| (pushing
-    such a particle along the normal throws it out of the water); the whole
-    grad C in the bulk. grad_c (N, d), div_r (N,), fluid (N,) bool."""
+    treatment as written here: 0 at the surface (div r < ``surface``); near
+    it (div r below the midpoint of ``surface`` and the bulk value d) the
+    part of grad C tangential to the surface, whose normal is taken as
+    -grad C / |grad C|; the whole grad C in the bulk.
+
+    With the normal taken from grad C itself, that tangential part is nil
+    (to round-off), so the band is not shifted either: in effect the
+    surface threshold is the midpoint (1.75 in 2D). A tangential shift
+    there needs a normal estimated apart from grad C (left for a change
+    that reruns the stabilised results). On a lattice the band is empty
+    (the second row in already reads div r > 1.8 in 2D); it fills where
+    the surface is disordered. grad_c (N, d), div_r (N,), fluid (N,) bool."""
     size2 = jnp.sum(grad_c * grad_c, axis=1, keepdims=True)
     normal = grad_c / jnp.sqrt(jnp.maximum(size2, 1e-30))
     along = jnp.sum(grad_c * normal, axis=1, keepdims=True) * normal

@@ -94,6 +94,22 @@ def test_shifting_parts_a_close_pair():
     assert moved[a, 0] < x[a, 0] and moved[b, 0] > x[b, 0]
 
 
+def test_shifting_next_to_the_surface_is_nil_with_grad_c_as_its_normal():
+    """The band next to the surface (div r between the threshold and the
+    midpoint to d) keeps the part of grad C tangential to the normal
+    -grad C / |grad C|: with the normal taken from grad C itself that part
+    is nil, so these particles are not shifted either (the docstring of
+    ``fluid.surface_treated`` says so); the bulk keeps grad C whole."""
+    rng = np.random.default_rng(3)
+    grad_c = jnp.asarray(rng.standard_normal((3, 2)) * 50.0)
+    div_r = jnp.asarray([1.0, 1.6, 1.9])  # surface, band, bulk (2D, 1.5)
+    out = np.asarray(fluid.surface_treated(grad_c, div_r, jnp.ones(3, bool), 1.5, 2))
+    size = np.linalg.norm(np.asarray(grad_c), axis=1)
+    assert np.all(out[0] == 0.0)
+    assert np.linalg.norm(out[1]) <= 1e-14 * size[1]
+    np.testing.assert_array_equal(out[2], np.asarray(grad_c)[2])
+
+
 def hydrostatic_density(x, prm, height):
     """n of a still column: n0 (1 + g (H - z) / c^2), the linear (8)."""
     n0, c, g = float(prm.ref_density.n0), float(prm.c), -float(prm.gravity[-1])

@@ -5,7 +5,8 @@ across resolutions: the paper's gradient (2), the corrected gradient
 ``emps_jax.validation.submerged_deck`` at each l0: the fluid's mean
 vertical force on the held deck over 0.5 s at every step, against
 rho g V (V = deck particles x l0^2). The deck's slab is one particle layer
-at every l0 here, its webs one wide.
+at 4-8 mm and two at 3 mm (the 5 mm slab is built 6 mm thick there,
+``section_as_built.py``), its webs one wide.
 
     python experiments/loads/buoyancy.py [--l0 8 7 6 5 4] [--variants paper corrected ...]
     python experiments/loads/buoyancy.py --explain 6   # where the excess comes from
@@ -54,9 +55,15 @@ def table(done: dict) -> str:
         "Held deck, fully submerged: mean vertical fluid force over 0.5 s at every "
         "step against rho g V, in % (float64; `python experiments/loads/buoyancy.py`).",
         "",
-        "| l0, mm | deck particles (one-layer slab) | " + " | ".join(variants) + " |",
-        "|---|---|" + "---|" * len(variants),
+        "The slab is one particle layer at 4-8 mm and two at 3 mm "
+        "(section_as_built.md).",
+        "",
+        "| l0, mm | deck particles | " + " | ".join(variants) + " | paper, F / W |",
+        "|---|---|" + "---|" * len(variants) + "---|",
     ]
+    # the deck's weight W per metre, as the bridge runs compare their loads
+    cfg = config.load("bridge_section_2d")
+    weight = cfg.bridge.mass_per_length * cfg.physics.g
     for size in sizes:
         any_row = next(
             r for (s, v), r in cell.items() if s == size and v != "thick slab"
@@ -70,7 +77,9 @@ def table(done: dict) -> str:
             else ""
             for v in variants
         ]
-        lines.append(f"| {size:g} | {deck} | " + " | ".join(values) + " |")
+        paper = cell.get((size, "paper"), {})
+        share = f"{paper['force'] / weight:.3f}" if "force" in paper else ""
+        lines.append(f"| {size:g} | {deck} | " + " | ".join(values) + f" | {share} |")
     return "\n".join(lines) + "\n"
 
 
