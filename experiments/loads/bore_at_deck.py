@@ -39,7 +39,7 @@ from emps_jax.state import Tag
 OUT = Path(__file__).parent / "results"
 GAUGES = (0.8, 1.0, 1.08)  # m
 RISE = 0.030  # m above the still water: the bore has arrived
-LOADED = (0.45, 0.55)  # s, the mean depth and speed while the deck is loaded
+LOADED = store.LOADED  # s, the mean depth and speed while the deck is loaded
 
 
 class Gauges:
@@ -110,9 +110,7 @@ def table(done: dict) -> str:
         if "failed" not in r:
             groups.setdefault((r["l0_mm"], r["dtype"], r["scheme"]), []).append(r)
 
-    def span(v, fmt):
-        return f"{fmt.format(np.mean(v))} ({fmt.format(min(v))}-{fmt.format(max(v))})"
-
+    span = store.span
     lines = [
         "The bore reaching the held deck (`bore_at_deck.py`; the members of "
         "`bridge_scatter.py`, step for step): equivalent depth h (fluid area "

@@ -19,7 +19,7 @@ matplotlib.use("Agg")
 import lobovsky as lobovsky_case  # noqa: E402  (this folder's lobovsky.py)
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from bore_at_deck import LOADED  # noqa: E402  (s, while the bridge deck is loaded)
+from store import LOADED, span  # noqa: E402  (this folder's store.py)
 
 from emps_jax import analysis  # noqa: E402
 
@@ -191,18 +191,14 @@ def lobovsky_ensemble(
             # each member scored from its history, as the means are
             own = [lobovsky_case.ensemble_scores([m], cfg)[probe] for m in members]
 
-            def span(k, own=own, fmt="{:.3f}"):
-                v = [o[k] for o in own]
-                return (
-                    f"{fmt.format(np.mean(v))} ({fmt.format(min(v))}-"
-                    f"{fmt.format(max(v))})"
-                )
+            def cell(k, own=own, fmt="{:.3f}"):
+                return span([o[k] for o in own], fmt)
 
             lines.append(
                 f"| {res} | {scheme} | {dtype} | {jitter:g} | {probe} | {len(members)} members "
-                f"| {span('rms')} | {span('bias', fmt='{:+.3f}')} | {span('noise')} "
-                f"| {span('peak', fmt='{:.2f}')} | {span('peak_1ms', fmt='{:.2f}')} "
-                f"| {span('peak_05ms', fmt='{:.2f}')} | {span('impact_tau')} |"
+                f"| {cell('rms')} | {cell('bias', fmt='{:+.3f}')} | {cell('noise')} "
+                f"| {cell('peak', fmt='{:.2f}')} | {cell('peak_1ms', fmt='{:.2f}')} "
+                f"| {cell('peak_05ms', fmt='{:.2f}')} | {cell('impact_tau')} |"
             )
             for m in range(2, len(members) + 1):
                 e = lobovsky_case.ensemble_scores(members[:m], cfg)[probe]

@@ -1,5 +1,7 @@
 """The results file the load studies share: one JSON object keyed by run,
-appended as each run ends (a rerun skips the keys already there)."""
+appended as each run ends (a rerun skips the keys already there); and what
+their tables share: the window while the bridge deck is loaded and the
+mean (min-max) cell."""
 
 from __future__ import annotations
 
@@ -12,6 +14,16 @@ import numpy as np
 
 from emps_jax import config
 from emps_jax.rollout import Simulation
+
+LOADED = (0.45, 0.55)  # s, the window while the bridge deck is loaded
+
+
+def span(values, fmt: str = "{:.3f}") -> str:
+    """A table cell: the mean of values (min-max), each in fmt."""
+    return (
+        f"{fmt.format(np.mean(values))} ({fmt.format(min(values))}-"
+        f"{fmt.format(max(values))})"
+    )
 
 
 def run_all(
