@@ -68,11 +68,6 @@ def _all_rows(x, idx):
         )
 
 
-def _padded(g, n: int):
-    """The cotangent of a pass's first rows, zero on the rows past them."""
-    return jnp.zeros((n,) + g.shape[1:], g.dtype).at[: g.shape[0]].set(g)
-
-
 def _masks(pairs: Pairs, tag, own):
     """(m_ab, m_ba): the pair's mask from row a's side and from b's, given
     ``own(tag_b)`` the mask a pass applies to a neighbour's tag."""
@@ -109,7 +104,7 @@ def _density_fwd(x, idx, tag, re, safe_r, rows):
 def _density_bwd(re, safe_r, rows, res, g):
     x, idx, tag = res
     pairs = kernels.pairs_of(x, idx, tag, safe_r)
-    g = _padded(g, x.shape[0])
+    g = kernels.pad_rows(g, x.shape[0])
     m_ab, m_ba = _masks(pairs, tag, _listed)
     both = jnp.where(m_ab, g[:, None], 0.0) + jnp.where(m_ba, g[pairs.j], 0.0)
     coef = -kernels.weight_slope(pairs.r, re) / pairs.r * both
@@ -158,7 +153,7 @@ def _gradient_bwd(re, safe_r, rows, res, g):
     x, idx, tag, p = res
     pairs = kernels.pairs_of(x, idx, tag, safe_r)
     m_ab, m_ba = _masks(pairs, tag, pushes)
-    u = _cross(pairs, _padded(g, x.shape[0]), m_ab, m_ba)
+    u = _cross(pairs, kernels.pad_rows(g, x.shape[0]), m_ab, m_ba)
     phi, slope = _slope_of_weight_gradient_over_r2(pairs.r, re)
     s = p[:, None] + p[pairs.j]
     ud = dot(u, pairs.dx)
@@ -194,7 +189,7 @@ def _laplacian_bwd(re, safe_r, rows, res, g):
     x, idx, tag, v = res
     pairs = kernels.pairs_of(x, idx, tag, safe_r)
     m_ab, m_ba = _masks(pairs, tag, pushes)
-    u = _cross(pairs, _padded(g, x.shape[0]), m_ab, m_ba)
+    u = _cross(pairs, kernels.pad_rows(g, x.shape[0]), m_ab, m_ba)
     vc = kernels.components(v)
     dv = tuple(c[pairs.j] - c[:, None] for c in vc)
     w = kernels.weight(pairs.r, re)

@@ -189,7 +189,7 @@ def predict(static: Static, params: Params, pt: Particles, idx):
     gravity acceleration (1), (3) at r^k; returns (u*, r*), (N, d)."""
     n_all = pt.x.shape[0]
     sums = predictor_sums(static, params, pt.x, pt.v, pt.tag, idx)
-    sums = {k: _pad_rows(a, n_all) for k, a in sums.items()}
+    sums = {k: kernels.pad_rows(a, n_all) for k, a in sums.items()}
     accel = params.gravity.astype(pt.x.dtype)
     v = pt.v
     if static.viscous:
@@ -239,7 +239,7 @@ def density_and_pressure(static: Static, params: Params, x, idx, tag):
     rows = _rows(static, x.shape[0])[1]
     count = adjoints.density_sum if static.pair_adjoint else kernels.number_density
     n = count(x, idx, tag, static.re_density, static.l0, rows)
-    n = _pad_rows(n, x.shape[0])
+    n = kernels.pad_rows(n, x.shape[0])
     p = pressure(n, params.ref_density.n0, params.rho0, params.c, has_pressure(tag))
     return n, p
 
@@ -324,7 +324,7 @@ def stabilised_sums(static: Static, params: Params, x_star, n, p, idx, tag) -> d
         init |= {"grad_c": vector, "div_r": zeros}
     fields = {"n": n, "p": p}
     sums = kernels.field_sum(terms, x_star, fields, tag, idx, rows, init, static.l0)
-    sums = {k: _pad_rows(a, n_all) for k, a in sums.items()}
+    sums = {k: kernels.pad_rows(a, n_all) for k, a in sums.items()}
     fluid = tag == Tag.FLUID
     out = {
         "grad_p": kernels.gradient_scale(dim, params.ref_gradient) * sums["grad_p"],
@@ -386,7 +386,7 @@ def pressure_gradient(static: Static, params: Params, x_star, p, idx, tag):
             x_star, idx, tag, p, static.re_gradient, static.l0, rows
         )
         scale = kernels.gradient_scale(static.dim, params.ref_gradient)
-        return _pad_rows(scale * total, x_star.shape[0])
+        return kernels.pad_rows(scale * total, x_star.shape[0])
     grad_p = kernels.pressure_gradient(
         x_star,
         idx,
@@ -398,7 +398,7 @@ def pressure_gradient(static: Static, params: Params, x_star, p, idx, tag):
         rows,
         corrected=static.corrected_gradient,
     )
-    return _pad_rows(grad_p, x_star.shape[0])
+    return kernels.pad_rows(grad_p, x_star.shape[0])
 
 
 def correct(static: Static, params: Params, x_star, v_star, n, grad_p, tag):
@@ -490,11 +490,6 @@ def with_diffused(static: Static, params: Params, pt: Particles, nbr) -> Particl
     n, not its parts)."""
     n9, _ = density_and_pressure(static, params, pt.x, nbr.idx, pt.tag)
     return pt.replace(diffused=jnp.where(pt.tag == Tag.FLUID, pt.n - n9, 0.0))
-
-
-def _pad_rows(a, n: int):
-    """(R, ...) -> (n, ...) with zero rows appended."""
-    return jnp.pad(a, ((0, n - a.shape[0]),) + ((0, 0),) * (a.ndim - 1))
 
 
 def row_counts(tag: np.ndarray) -> tuple[int, int] | None:

@@ -198,6 +198,12 @@ def surface_sum(dim: int, l0: float, re: float) -> float:
     return float(np.sum(oz * (oz * l0 / r) * weight(r, re)))
 
 
+def pad_rows(a: Array, n: int) -> Array:
+    """(R, ...) -> (n, ...) with zero rows appended: a pass's sums over its
+    leading rows (or their cotangent) as a field of all n particles."""
+    return jnp.pad(a, ((0, n - a.shape[0]),) + ((0, 0),) * (a.ndim - 1))
+
+
 def _split(tree):
     """Every (M, d) leaf of a pytree as d (M,) arrays."""
     return jax.tree.map(lambda a: components(a) if a.ndim == 2 else a, tree)
