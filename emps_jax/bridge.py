@@ -158,6 +158,13 @@ def superstructure(cfg: Config) -> list[Block]:
     return boxes
 
 
+def fairing_room(overhang, flange_width):
+    """How far in from the deck edge the fairing's foot may reach: to the
+    first girder's flange, overhang - flange_width / 2 (m; floats or
+    arrays, as ``bridge.validate`` and ``design`` use it)."""
+    return overhang - 0.5 * flange_width
+
+
 def fairing_cells(cfg: Config) -> list[tuple[tuple[float, float], tuple[float, float]]]:
     """((x_lo, z_lo), (x_hi, z_hi)) of the fairing's lattice cells, one per
     layer from the soffit to the slab's underside, each at the cell nearest
@@ -360,11 +367,12 @@ def validate(cfg: Config) -> None:
             "where no particles are placed: raise scene.tank[-1] or lower bridge.clearance"
         )
     reach = b.fairing_run * b.girder_depth
-    if b.fairing and not 0 <= reach <= b.overhang - 0.5 * b.flange_width + 1e-12:
+    room = fairing_room(b.overhang, b.flange_width)
+    if b.fairing and not 0 <= reach <= room + 1e-12:
         raise ConfigError(
             f"bridge.fairing_run = {b.fairing_run} puts the fairing's foot {reach:.4g} m "
             f"in from the deck edge, outside [0, overhang - flange_width / 2 = "
-            f"{b.overhang - 0.5 * b.flange_width:.4g} m]: lower it or widen bridge.overhang"
+            f"{room:.4g} m]: lower it or widen bridge.overhang"
         )
     if b.fairing:
         _fairing_clear_of_girders(cfg)

@@ -432,7 +432,7 @@ class DesignFamily:
         d = design.replace(
             **{k: jnp.clip(getattr(design, k), lo, hi) for k, (lo, hi) in b.items()}
         )
-        room = d.overhang - 0.5 * self.flange_width  # edge to the first flange
+        room = bridge.fairing_room(d.overhang, self.flange_width)
         return d.replace(fairing_run=jnp.minimum(d.fairing_run, room / d.girder_depth))
 
     def mass_properties(self, design: Design):
