@@ -135,6 +135,81 @@ def band_correlations(members: list[dict], cfg) -> np.ndarray:
     return c[np.triu_indices(len(members), 1)]
 
 
+def member_groups(path: Path) -> dict[tuple, list]:
+    """The members of a ``lobovsky.py --members`` results file grouped by
+    (res, scheme, dtype, jitter), each group in seed order."""
+    groups: dict[tuple, list] = {}
+    for r in json.loads(path.read_text()).values():
+        if "failed" not in r:
+            key = (r["res"], r["scheme"], r["dtype"], r["jitter"])
+            groups.setdefault(key, []).append(r)
+    for members in groups.values():
+        members.sort(key=lambda m: m["seed"])
+    return groups
+
+
+def lobovsky_summary(name: str = "lobovsky_members", jitter: float = 1e-6) -> None:
+    """The docs' table of the paper scheme's ensembles (results/NAME.json,
+    members jittered by ``jitter`` l0), one row per H/l0 and probe, in
+    results/lobovsky_summary.md: the scores of the members' mean history,
+    the bias with the standard error of the members' own biases, and each
+    peak as the mean's peak; the members' own peaks as mean +- standard
+    error. Where the resolutions hold different numbers of members, the
+    larger ensembles are also scored on their first members only, as many
+    as the smallest holds."""
+    from emps_jax import config
+
+    cfg = config.load("lobovsky_2d", [])
+    groups = {
+        k[0]: v
+        for k, v in member_groups(OUT / f"{name}.json").items()
+        if k[1] == "paper" and k[3] == jitter
+    }
+    fewest = min(len(v) for v in groups.values())
+
+    def se(values):
+        return np.std(values, ddof=1) / np.sqrt(len(values))
+
+    lines = [
+        "Lobovsky et al. (2014), the paper scheme's ensembles (members jittered "
+        f"by {jitter:g} l0; `plot.py`, from results/{name}.json): the scores of "
+        "the members' mean history (5 ms running mean, tau 3-6.6); bias (SE): "
+        "SE the standard error of the members' own biases; each peak: the "
+        "mean's peak; the members' own peaks as mean +- standard error.",
+        "",
+        "| H/l0 | probe | RMS | bias (SE) | noise | peak 5 ms | peak 1 ms "
+        "| peak 0.5 ms | impact tau |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    peaks = ("peak", "peak_1ms", "peak_05ms")
+    for res, members in sorted(groups.items()):
+        mean = lobovsky_case.ensemble_scores(members, cfg)
+        label = f"{res} ({len(members)})"
+        for probe in lobovsky_case.PROBE_NAMES:
+            own = [lobovsky_case.ensemble_scores([m], cfg)[probe] for m in members]
+            e = mean[probe]
+            cells = [
+                f"{e[k]:.2f}; {np.mean([o[k] for o in own]):.2f} ± "
+                f"{se([o[k] for o in own]):.2f}"
+                for k in peaks
+            ]
+            lines.append(
+                f"| {label} | {probe} | {e['rms']:.3f} | {e['bias']:+.3f} "
+                f"({se([o['bias'] for o in own]):.3f}) | {e['noise']:.3f} | "
+                + " | ".join(cells)
+                + f" | {e['impact_tau']:.3f} |"
+            )
+        if len(members) > fewest:
+            e = lobovsky_case.ensemble_scores(members[:fewest], cfg)["sensor1"]
+            lines.append(
+                f"| {res}, mean of {fewest} | sensor1 | {e['rms']:.3f} | "
+                f"{e['bias']:+.3f} | {e['noise']:.3f} | "
+                + " | ".join(f"{e[k]:.2f}" for k in peaks)
+                + f" | {e['impact_tau']:.3f} |"
+            )
+    (OUT / "lobovsky_summary.md").write_text("\n".join(lines) + "\n")
+
+
 def lobovsky_ensemble(
     name: str = "lobovsky_members", out: str = "lobovsky_ensemble", chart: bool = True
 ):
@@ -149,11 +224,7 @@ def lobovsky_ensemble(
     from emps_jax import config
 
     cfg = config.load("lobovsky_2d", [])
-    groups: dict[tuple, list] = {}
-    for r in json.loads(path.read_text()).values():
-        if "failed" not in r:
-            key = (r["res"], r["scheme"], r["dtype"], r["jitter"])
-            groups.setdefault(key, []).append(r)
+    groups = member_groups(path)
     points = "; ".join(
         sorted(
             {
@@ -186,7 +257,6 @@ def lobovsky_ensemble(
     ]
     curves, notes = [], []
     for (res, scheme, dtype, jitter), members in sorted(groups.items()):
-        members.sort(key=lambda m: m["seed"])
         for probe in lobovsky_case.PROBE_NAMES:
             # each member scored from its history, as the means are
             own = [lobovsky_case.ensemble_scores([m], cfg)[probe] for m in members]
@@ -437,6 +507,7 @@ def scatter() -> None:
 if __name__ == "__main__":
     lobovsky()
     lobovsky_ensemble()
+    lobovsky_summary()
     # the same ensembles with the sensors at the experiment's x = 1.61 m,
     # off the face as built (lobovsky.on_the_face)
     lobovsky_ensemble("lobovsky_members_at_1.61", "lobovsky_ensemble_at_1.61", False)
