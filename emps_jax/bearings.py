@@ -138,7 +138,8 @@ def summary(b: Bearings, prm: BearingParams, dt: float, weight) -> list[str]:
             else "held to the end"
         )
         lines.append(
-            f"body {k}: peak uplift F_v = {up:.4g} N ({up / w:+.3f} W), peak horizontal "
-            f"{side:.4g} N ({side / w:.3f} W), capacity F_d = {float(prm.capacity[k]):.4g} N: {state}"
+            f"body {k}: peak uplift F_v = {up:.4g} N ({up / w:+.3f} W), "
+            f"peak horizontal {side:.4g} N ({side / w:.3f} W), "
+            f"capacity F_d = {float(prm.capacity[k]):.4g} N: {state}"
         )
     return lines

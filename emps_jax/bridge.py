@@ -336,27 +336,32 @@ def validate(cfg: Config) -> None:
             raise ConfigError(f"bridge.{key} must be >= 0, got {getattr(b, key)}")
     if not 0 <= b.overhang < 0.5 * b.deck_width:
         raise ConfigError(
-            f"bridge.overhang = {b.overhang} m must be in [0, deck_width / 2 = {0.5 * b.deck_width} m)"
+            f"bridge.overhang = {b.overhang} m must be in [0, deck_width / 2 = "
+            f"{0.5 * b.deck_width} m)"
         )
     if b.x < b.reservoir_length or b.x + b.deck_width > s.tank[0]:
         raise ConfigError(
-            f"bridge.x = {b.x} m puts the deck ({b.x}..{b.x + b.deck_width} m) outside the "
-            f"channel downstream of the reservoir ({b.reservoir_length}..{s.tank[0]} m): "
+            f"bridge.x = {b.x} m puts the deck ({b.x}..{b.x + b.deck_width} m) "
+            "outside the channel downstream of the reservoir "
+            f"({b.reservoir_length}..{s.tank[0]} m): "
             "move it or lengthen scene.tank[0]"
         )
     if b.reservoir_length >= s.tank[0]:
         raise ConfigError(
-            f"bridge.reservoir_length = {b.reservoir_length} m fills the tank (scene.tank[0] = {s.tank[0]} m)"
+            f"bridge.reservoir_length = {b.reservoir_length} m fills the tank "
+            f"(scene.tank[0] = {s.tank[0]} m)"
         )
     z_s = soffit(b, l0)
     if z_s < l0:
         raise ConfigError(
-            f"bridge soffit at {z_s} m (still_water + clearance) is below the bed: raise bridge.clearance"
+            f"bridge soffit at {z_s} m (still_water + clearance) is below the bed: "
+            "raise bridge.clearance"
         )
     if b.girder_depth < (b.flange_layers + 1) * l0:
         raise ConfigError(
-            f"bridge.girder_depth = {b.girder_depth} m leaves no web above {b.flange_layers} "
-            f"flange layer(s) at l0 = {l0} m: deepen the girder or lower l0"
+            f"bridge.girder_depth = {b.girder_depth} m leaves no web above "
+            f"{b.flange_layers} flange layer(s) at l0 = {l0} m: "
+            "deepen the girder or lower l0"
         )
     top = z_s + face(b.girder_depth, l0) + _layers(b.slab_thickness, l0) * l0
     # the particle lattice ends at the tank's top (the headroom is empty
@@ -364,27 +369,30 @@ def validate(cfg: Config) -> None:
     if top > s.tank[-1] + 1e-9:
         raise ConfigError(
             f"the deck top at {top:.4g} m is above the tank ({s.tank[-1]} m), "
-            "where no particles are placed: raise scene.tank[-1] or lower bridge.clearance"
+            "where no particles are placed: raise scene.tank[-1] or lower "
+            "bridge.clearance"
         )
     reach = b.fairing_run * b.girder_depth
     room = fairing_room(b.overhang, b.flange_width)
     if b.fairing and not 0 <= reach <= room + 1e-12:
         raise ConfigError(
-            f"bridge.fairing_run = {b.fairing_run} puts the fairing's foot {reach:.4g} m "
-            f"in from the deck edge, outside [0, overhang - flange_width / 2 = "
+            f"bridge.fairing_run = {b.fairing_run} puts the fairing's foot "
+            f"{reach:.4g} m in from the deck edge, outside "
+            "[0, overhang - flange_width / 2 = "
             f"{room:.4g} m]: lower it or widen bridge.overhang"
         )
     if b.fairing:
         _fairing_clear_of_girders(cfg)
     if b.deck_width - 2 * b.overhang < b.girders * b.web_layers * l0 and b.girders > 1:
         raise ConfigError(
-            f"bridge: {b.girders} girders do not fit between the overhangs at l0 = {l0} m"
+            f"bridge: {b.girders} girders do not fit between the overhangs "
+            f"at l0 = {l0} m"
         )
     if s.dim == 3:
         length = b.spans * b.span_length
         if length > s.tank[1] + 1e-9:
             raise ConfigError(
-                f"bridge: {b.spans} spans of {b.span_length} m = {length} m do not fit the channel "
-                f"width scene.tank[1] = {s.tank[1]} m"
+                f"bridge: {b.spans} spans of {b.span_length} m = {length} m do not "
+                f"fit the channel width scene.tank[1] = {s.tank[1]} m"
             )
     validate_scene(expand(cfg))
