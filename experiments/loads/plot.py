@@ -78,7 +78,9 @@ def lobovsky() -> None:
         "Lobovsky et al. (2014) sensor 1, p* = p / (rho g H), tau 3-6.6, after a 5 ms "
         "running mean (`lobovsky.py`); experiment: peak 2.84 unfiltered, "
         f"{lobovsky_case.experiment_peak(0.005):.2f} after the same 5 ms mean and "
-        f"{lobovsky_case.experiment_peak(0.001):.2f} after a 1 ms mean, impact tau 2.43.",
+        f"{lobovsky_case.experiment_peak(0.001):.2f} after a 1 ms mean, impact tau 2.43. "
+        "wall s: each run's own time, on the machine of the session that ran it "
+        "(they differ; CHANGELOG.md).",
         "",
         "| H/l0 | scheme | variant | dtype | particles | RMS | bias | noise (5 ms mean) "
         "| noise (per step) | noise peak Hz | noise in 20-120 Hz | peak (5 ms) "
@@ -338,7 +340,8 @@ def bridge() -> None:
         "Bridge section, default bore, deck held (`bridge_convergence.py`): peak uplift F_v "
         "and peak |F_h| in deck weights W, failure time of F_d = 0.5 W bearings, for the "
         "bearings' low-pass of 0 (raw), 2 and 10 ms; momentum: F of (13); surface: the "
-        "surface-integrated fluid pressure minus W.",
+        "surface-integrated fluid pressure minus W. wall s: each run's own time, "
+        "on the machine of the session that ran it (they differ; CHANGELOG.md).",
         "",
         "| scheme | dtype | l0 mm | particles | estimate | F_v raw | F_v 2 ms | F_v 10 ms "
         "| F_h raw | F_h 2 ms | F_h 10 ms | fails at (raw, 2, 10 ms) s | wall s |",
