@@ -463,7 +463,9 @@ def bridge() -> None:
 
 
 def scatter() -> None:
-    """The table of ``bridge_scatter.py``: the members' spread."""
+    """The tables of ``bridge_scatter.py``: the members' spread, for both
+    estimates of the load, and how far each member's verdict hangs on the
+    bearings' low-pass."""
     path = OUT / "bridge_scatter.json"
     if not path.exists():
         return
@@ -476,13 +478,13 @@ def scatter() -> None:
     lines = [
         "Bridge section, deck held, the same run with its fluid start jittered "
         "(`bridge_scatter.py`, seeds 1..M): mean ± standard deviation over the "
-        "members (se: its standard error; min-max in brackets) of the "
-        "momentum-exchange load in W; "
-        "failure time of F_d = 0.5 W bearings in s.",
+        "members (se: its standard error; min-max in brackets) of the load in W, "
+        "momentum: the momentum exchange of (13); surface: the surface-integrated "
+        "fluid pressure minus W; failure time of F_d = 0.5 W bearings in s.",
         "",
-        "| scheme | dtype | l0 mm | jitter l0 | members | low-pass | peak F_v | "
-        "impulse over F_d, W ms | longest over F_d, ms | fails at, s | held |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| scheme | dtype | l0 mm | jitter l0 | members | estimate | low-pass | "
+        "peak F_v | impulse over F_d, W ms | longest over F_d, ms | fails at, s | held |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
 
     def spread(values):
@@ -493,18 +495,108 @@ def scatter() -> None:
         se = sd / np.sqrt(v.size)
         return f"{v.mean():.2f} ± {sd:.2f} (se {se:.2f}) [{v.min():.2f}-{v.max():.2f}]"
 
+    filters = ("0ms", "2ms", "10ms")
+    verdicts = [
+        "",
+        "Does a member's verdict hang on the low-pass? Per member, the failure "
+        "time of the raw load and the 2 ms one (2 ms less raw, ms: mean "
+        "(min-max), over the members where both fail); 'same': the members "
+        "whose verdict is the same at 0, 2 and 10 ms and, where they fail, "
+        "whose failure times lie within ±5 ms of the raw one; 'raw and 2 ms the "
+        "same': as 'same', for those two alone.",
+        "",
+        "| scheme | dtype | l0 mm | members | estimate | fail raw / 2 / 10 ms "
+        "| 2 ms less raw, ms | raw and 2 ms the same | same |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for (scheme, dtype, l0, jitter), rs in sorted(groups.items()):
-        for key in ("0ms", "2ms", "10ms"):
-            s = [r["momentum"][key] for r in rs]
-            fails = [x["failed_t"] for x in s if x["failed_t"] is not None]
-            lines.append(
-                f"| {scheme} | {dtype} | {l0:g} | {jitter:g} | {len(rs)} | {key} | "
-                f"{spread([x['peak_uplift'] for x in s])} | "
-                f"{spread([x['impulse_over_W_ms'] for x in s])} | "
-                f"{spread([x['longest_over_ms'] for x in s])} | "
-                f"{spread(fails)} | {len(s) - len(fails)} |"
+        for estimate in ("momentum", "surface"):
+            for key in filters:
+                s = [r[estimate][key] for r in rs]
+                fails = [x["failed_t"] for x in s if x["failed_t"] is not None]
+                lines.append(
+                    f"| {scheme} | {dtype} | {l0:g} | {jitter:g} | {len(rs)} | "
+                    f"{estimate} | {key} | "
+                    f"{spread([x['peak_uplift'] for x in s])} | "
+                    f"{spread([x['impulse_over_W_ms'] for x in s])} | "
+                    f"{spread([x['longest_over_ms'] for x in s])} | "
+                    f"{spread(fails)} | {len(s) - len(fails)} |"
+                )
+            times = [[r[estimate][k]["failed_t"] for k in filters] for r in rs]
+            counts = " / ".join(
+                str(sum(t[i] is not None for t in times)) for i in range(3)
             )
+            gaps = [1e3 * (t[1] - t[0]) for t in times if None not in t[:2]]
+            gap = span(gaps, "{:.0f}") if gaps else "-"
+            pair = sum(
+                t[0] is None
+                and t[1] is None
+                or None not in t[:2]
+                and abs(t[1] - t[0]) <= 0.005
+                for t in times
+            )
+            same = sum(
+                all(x is None for x in t)
+                or (None not in t and max(abs(x - t[0]) for x in t) <= 0.005)
+                for t in times
+            )
+            verdicts.append(
+                f"| {scheme} | {dtype} | {l0:g} | {len(rs)} | {estimate} | "
+                f"{counts} | {gap} | {pair} of {len(rs)} | {same} of {len(rs)} |"
+            )
+    lines += verdicts + changes(groups)
     (OUT / "bridge_scatter.md").write_text("\n".join(lines) + "\n")
+
+
+def changes(groups: dict) -> list[str]:
+    """Table lines: how the members' mean moves from one l0 to the next finer
+    (float64) and from float64 to float32 at each l0, for the paper scheme
+    and both estimates, in % and in standard errors of the difference."""
+    paper = {
+        (dtype, float(l0)): rs
+        for (scheme, dtype, l0, _), rs in groups.items()
+        if scheme == "paper"
+    }
+    sizes = sorted({l0 for _, l0 in paper}, reverse=True)
+    quantities = (
+        ("raw peak", "0ms", "peak_uplift"),
+        ("2 ms peak", "2ms", "peak_uplift"),
+        ("raw impulse", "0ms", "impulse_over_W_ms"),
+    )
+
+    def mean_se(key, estimate, low_pass, q):
+        v = np.array([r[estimate][low_pass][q] for r in paper[key]], float)
+        return v.mean(), v.std(ddof=1) / np.sqrt(v.size)
+
+    def change(a, b, estimate, low_pass, q):
+        if a not in paper or b not in paper:
+            return "-"
+        (m1, s1), (m2, s2) = (mean_se(k, estimate, low_pass, q) for k in (a, b))
+        return (
+            f"{100 * (m2 / m1 - 1):+.0f} % ({abs(m2 - m1) / np.hypot(s1, s2):.1f} SE)"
+        )
+
+    steps = [
+        (f"{a:g} to {b:g} mm, float64", ("float64", a), ("float64", b))
+        for a, b in zip(sizes, sizes[1:], strict=False)
+    ] + [
+        (f"{l0:g} mm, float32 against float64", ("float64", l0), ("float32", l0))
+        for l0 in sizes
+    ]
+    out = [
+        "",
+        "How the members' mean moves (paper scheme): from one l0 to the next "
+        "finer in float64, and from float64 to float32, in % and in standard "
+        "errors of the difference.",
+        "",
+        "| change | estimate | " + " | ".join(q[0] for q in quantities) + " |",
+        "|---|---|" + "---|" * len(quantities),
+    ]
+    for label, a, b in steps:
+        for estimate in ("momentum", "surface"):
+            cells = [change(a, b, estimate, lp, q) for _, lp, q in quantities]
+            out.append(f"| {label} | {estimate} | " + " | ".join(cells) + " |")
+    return out
 
 
 if __name__ == "__main__":
