@@ -209,6 +209,32 @@ def lobovsky_summary(name: str = "lobovsky_members", jitter: float = 1e-6) -> No
                 + " | ".join(f"{e[k]:.2f}" for k in peaks)
                 + f" | {e['impact_tau']:.3f} |"
             )
+    lines += [
+        "",
+        "The bias from one H/l0 to the next finer: the change of the mean's "
+        "bias, in standard errors of the difference (from the members' own "
+        "biases).",
+        "",
+        "| from | to | probe | change | SE of the difference | in SE |",
+        "|---|---|---|---|---|---|",
+    ]
+    ordered = sorted(groups)
+    for a, b in zip(ordered, ordered[1:], strict=False):
+        for probe in lobovsky_case.PROBE_NAMES:
+            ends = []
+            for res in (a, b):
+                own = [
+                    lobovsky_case.ensemble_scores([m], cfg)[probe]["bias"]
+                    for m in groups[res]
+                ]
+                mean = lobovsky_case.ensemble_scores(groups[res], cfg)[probe]
+                ends.append((mean["bias"], se(own)))
+            (b0, s0), (b1, s1) = ends
+            size = np.hypot(s0, s1)
+            lines.append(
+                f"| {a} | {b} | {probe} | {b1 - b0:+.3f} | {size:.3f} | "
+                f"{abs(b1 - b0) / size:.1f} |"
+            )
     (OUT / "lobovsky_summary.md").write_text("\n".join(lines) + "\n")
 
 
