@@ -297,7 +297,10 @@ def submerged_deck(l0: float, overrides=()) -> dict:
     particles) l0^2. The self-weight, also in F of (13), is taken out.
 
     Returns a dict: "error" (F / (rho g V) - 1), "force" and "archimedes"
-    N/m, "particles", "wall_s", and "held_still" (the deck never moved)."""
+    N/m, "surface_error" and "surface_force" (the same from the pressure
+    integrated over the deck's surface, ``fluid.surface_pressure_force``,
+    which carries no self-weight), "particles", "wall_s", and "held_still"
+    (the deck never moved)."""
     cfg = config.load(
         "bridge_section_2d", submerged_deck_settings(l0) + list(overrides)
     )
@@ -307,14 +310,18 @@ def submerged_deck(l0: float, overrides=()) -> dict:
     stats = sim.run(on_probes=samples.append, progress=False)
     t = np.concatenate([s["step"] for s in samples]) * sim.dt
     force = np.concatenate([s["force"][:, -1, 1] for s in samples])
+    surface = np.concatenate([s["pressure_force"][:, -1, 1] for s in samples])
     weight = float(sim.params.bodies.mass[-1]) * cfg.physics.g
     deck = int(np.sum(sim.particles.body == sim.static.n_bodies - 1))
     archimedes = cfg.physics.rho0 * cfg.physics.g * deck * l0**cfg.scene.dim
     measured = float((force[t >= 0.1] + weight).mean())
+    surface_sum = float(surface[t >= 0.1].mean())
     return {
         "l0": l0,
         "error": measured / archimedes - 1,
         "force": measured,
+        "surface_error": surface_sum / archimedes - 1,
+        "surface_force": surface_sum,
         "archimedes": archimedes,
         "particles": sim.n_particles,
         "wall_s": stats["wall_s"],

@@ -56,10 +56,14 @@ def table(done: dict) -> str:
         "step against rho g V, in % (float64; `python experiments/loads/buoyancy.py`).",
         "",
         "The slab is one particle layer at 4-8 mm and two at 3 mm "
-        "(section_as_built.md).",
+        "(section_as_built.md). The last columns: the paper scheme's force in "
+        "deck weights W, and the pressure summed over the deck's surface "
+        "(`fluid.surface_pressure_force`) against rho g V, in %.",
         "",
-        "| l0, mm | deck particles | " + " | ".join(variants) + " | paper, F / W |",
-        "|---|---|" + "---|" * len(variants) + "---|",
+        "| l0, mm | deck particles | "
+        + " | ".join(variants)
+        + " | paper, F / W | paper, surface sum |",
+        "|---|---|" + "---|" * len(variants) + "---|---|",
     ]
     # the deck's weight W per metre, as the bridge runs compare their loads
     cfg = config.load("bridge_section_2d")
@@ -79,7 +83,12 @@ def table(done: dict) -> str:
         ]
         paper = cell.get((size, "paper"), {})
         share = f"{paper['force'] / weight:.3f}" if "force" in paper else ""
-        lines.append(f"| {size:g} | {deck} | " + " | ".join(values) + f" | {share} |")
+        summed = (
+            f"{100 * paper['surface_error']:+.1f}" if "surface_error" in paper else ""
+        )
+        lines.append(
+            f"| {size:g} | {deck} | " + " | ".join(values) + f" | {share} | {summed} |"
+        )
     return "\n".join(lines) + "\n"
 
 
