@@ -270,6 +270,7 @@ def build(cfg: Config, dt: float | None = None) -> Assembly:
         shifting=nu.scheme == "stabilised" and nu.shifting > 0,
         corrected_gradient=nu.gradient == "corrected",
         drop_escaped=nu.on_escape == "drop",
+        surface_bearing_load=cfg.bridge.bearing_load == "surface",
     )
     neighbours = Neighbours(
         cutoff=static.cutoff,

@@ -173,6 +173,10 @@ class Bridge:
     bearing_capacity: float = 0.5  # F_d, uplift capacity in superstructure weights
     shear_capacity: float = 0.0  # horizontal, in weights; 0: never fails in shear
     filter_time: float = 0.002  # s, low-pass of the load (16) compares; 0: raw
+    # the load (16) compares: momentum, F of (13) (the bodies' momentum
+    # exchange); surface, the fluid pressure integrated over the body's
+    # surface plus its self-weight (quieter in a bore; docs/loads.md)
+    bearing_load: str = "momentum"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -214,6 +218,7 @@ class Config:
 
 
 SCHEMES = ("paper", "stabilised")
+BEARING_LOADS = ("momentum", "surface")
 GRADIENTS = ("paper", "corrected")
 
 # keys that earlier versions wrote into run files and that no longer exist;
@@ -549,6 +554,11 @@ def validate(cfg: Config) -> None:
     if nu.scheme not in SCHEMES:
         raise ConfigError(
             f"numerics.scheme must be one of {', '.join(SCHEMES)}, got {nu.scheme!r}"
+        )
+    if cfg.bridge.bearing_load not in BEARING_LOADS:
+        raise ConfigError(
+            f"bridge.bearing_load must be one of {', '.join(BEARING_LOADS)}, "
+            f"got {cfg.bridge.bearing_load!r}"
         )
     if nu.gradient not in GRADIENTS:
         raise ConfigError(

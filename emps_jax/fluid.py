@@ -103,10 +103,10 @@ def make_step(
                 _combined(a, static.body_rows, combine) for a in (x_new, v_new, n, p)
             )
         # 5. rigid bodies: loads (13)(14), bearings (16), motion (11)(12)(15)
-        bodies, held, force, torque, x_new, v_new = move_bodies(
-            static, params, state, x_new, v_new
-        )
         surface = surface_pressure_force(static, x_star, p, nbr.idx, pt.tag, combine)
+        bodies, held, force, torque, x_new, v_new = move_bodies(
+            static, params, state, x_new, v_new, surface
+        )
         new = pt.replace(x=x_new, v=v_new, p=p, n=n)
         if static.continuity:
             new = new.replace(diffused=pt.diffused + sums["diffused"])
@@ -417,11 +417,16 @@ def correct(static: Static, params: Params, x_star, v_star, n, grad_p, tag):
     return x_star + params.dt * dv, v_star + dv
 
 
-def move_bodies(static: Static, params: Params, state: State, x_new, v_new):
+def move_bodies(
+    static: Static, params: Params, state: State, x_new, v_new, surface=None
+):
     """Step 5: the momentum of the body particles -> loads (13)(14), the
     bearing check (16), body motion (11)(12) and particle placement (15).
-    Returns (bodies, bearings, F (B, 3), N (B, 3), x, v with the body
-    particles placed)."""
+    surface: (B, 3) the surface-integrated pressure force
+    (``surface_pressure_force``), which the bearings compare, plus each
+    body's self-weight, where ``static.surface_bearing_load``; the motion
+    always takes the F of (13). Returns (bodies, bearings, F (B, 3),
+    N (B, 3), x, v with the body particles placed)."""
     rows, dim, dtype = static.body_rows, static.dim, x_new.dtype
     force, torque = rigid.loads(
         state.bodies,
@@ -432,7 +437,11 @@ def move_bodies(static: Static, params: Params, state: State, x_new, v_new):
         params.dt,
         planar=dim == 2,
     )
-    held = bearings.update(state.bearings, params.bearings, force, state.step, dim)
+    load = force
+    if static.surface_bearing_load:
+        gravity = _pad3(params.gravity[None, :].astype(force.dtype))
+        load = surface.astype(force.dtype) + params.bodies.mass[:, None] * gravity
+    held = bearings.update(state.bearings, params.bearings, load, state.step, dim)
     bodies, xb, vb = rigid.move(
         state.bodies, params.bodies, force, torque, static.body_of, params.dt, held.held
     )

@@ -51,7 +51,9 @@ class Static:
     is made inactive instead of stopping the run (``numerics.on_escape``).
     pair_adjoint: reverse mode of the pair sums (9), (2), (3) gathers instead
     of scatter-adding (``adjoints.py``; forward mode is then not defined;
-    ``design.Setup(adjoint="gather")``).
+    ``design.Setup(adjoint="gather")``).  surface_bearing_load: the bearings
+    (16) compare the surface-integrated pressure plus the self-weight
+    instead of the F of (13) (``bridge.bearing_load = "surface"``).
     """
 
     dim: int
@@ -72,6 +74,7 @@ class Static:
     corrected_gradient: bool = False
     drop_escaped: bool = False
     pair_adjoint: bool = False
+    surface_bearing_load: bool = False
 
     @property
     def cutoff(self) -> float:

@@ -2,11 +2,12 @@
 
 import dataclasses
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from emps_jax import bearings, bridge, config, validation
+from emps_jax import bearings, bridge, config, fluid, validation
 from emps_jax.config import ConfigError
 from emps_jax.rollout import Simulation
 from emps_jax.state import Tag
@@ -165,3 +166,34 @@ def test_deck_fails_exactly_when_capacity_is_below_the_peak_uplift():
         outcome[factor] = int(sim.state.bearings.failed_step[0])
     assert outcome[0.999] > 0  # F_d just below the peak: fails
     assert outcome[1.001] == -1  # F_d just above: held to the end
+
+
+@pytest.mark.parametrize("choice", ["momentum", "surface"])
+def test_bearings_compare_the_load_the_case_names(choice):
+    """``bridge.bearing_load``: (16) compares the F of (13), or the
+    surface-integrated pressure plus the self-weight; raw (no filter), the
+    load the bearings hold is that force exactly, step for step."""
+    cfg = config.load(
+        "bridge_section_2d",
+        validation.submerged_deck_settings(0.008)
+        + ["bridge.filter_time=0", f"bridge.bearing_load='{choice}'", "time.settle=0"],
+    )
+    sim = Simulation.from_config(cfg)
+    step = jax.jit(fluid.make_step(sim.static, sim.neighbours))
+    state, nbr = sim.state, sim.neighbours.allocate(sim.state.particles.x)
+    for _ in range(3):
+        state, nbr = step(sim.params, state, nbr)
+    weight = np.zeros(3)
+    weight[1] = -float(sim.params.bodies.mass[-1]) * cfg.physics.g
+    surface = np.asarray(state.pressure_force)[-1] + weight
+    momentum = np.asarray(state.force)[-1]
+    assert abs(surface[1] - momentum[1]) > 1e-3 * abs(weight[1])  # two loads
+    expected = surface if choice == "surface" else momentum
+    np.testing.assert_allclose(
+        np.asarray(state.bearings.load)[-1], expected, rtol=1e-12
+    )
+
+
+def test_an_unknown_bearing_load_is_refused_by_name():
+    with pytest.raises(ConfigError, match=r"bridge\.bearing_load"):
+        section("bridge.bearing_load='peak'")
