@@ -417,9 +417,7 @@ def correct(static: Static, params: Params, x_star, v_star, n, grad_p, tag):
     return x_star + params.dt * dv, v_star + dv
 
 
-def move_bodies(
-    static: Static, params: Params, state: State, x_new, v_new, surface=None
-):
+def move_bodies(static: Static, params: Params, state: State, x_new, v_new, surface):
     """Step 5: the momentum of the body particles -> loads (13)(14), the
     bearing check (16), body motion (11)(12) and particle placement (15).
     surface: (B, 3) the surface-integrated pressure force

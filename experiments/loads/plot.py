@@ -137,6 +137,12 @@ def band_correlations(members: list[dict], cfg) -> np.ndarray:
     return c[np.triu_indices(len(members), 1)]
 
 
+def standard_error(values) -> float:
+    """The standard error of the mean of values (ddof 1; 0 for one value)."""
+    v = np.asarray(values, float)
+    return float(v.std(ddof=1) / np.sqrt(v.size)) if v.size > 1 else 0.0
+
+
 def member_groups(path: Path) -> dict[tuple, list]:
     """The members of a ``lobovsky.py --members`` results file grouped by
     (res, scheme, dtype, jitter), each group in seed order."""
@@ -168,9 +174,16 @@ def lobovsky_summary(name: str = "lobovsky_members", jitter: float = 1e-6) -> No
         if k[1] == "paper" and k[3] == jitter
     }
     fewest = min(len(v) for v in groups.values())
-
-    def se(values):
-        return np.std(values, ddof=1) / np.sqrt(len(values))
+    se = standard_error
+    # each member's scores and the mean history's, all probes, once per H/l0
+    own_of = {
+        res: [lobovsky_case.ensemble_scores([m], cfg) for m in members]
+        for res, members in groups.items()
+    }
+    mean_of = {
+        res: lobovsky_case.ensemble_scores(members, cfg)
+        for res, members in groups.items()
+    }
 
     lines = [
         "Lobovsky et al. (2014), the paper scheme's ensembles (members jittered "
@@ -185,11 +198,10 @@ def lobovsky_summary(name: str = "lobovsky_members", jitter: float = 1e-6) -> No
     ]
     peaks = ("peak", "peak_1ms", "peak_05ms")
     for res, members in sorted(groups.items()):
-        mean = lobovsky_case.ensemble_scores(members, cfg)
         label = f"{res} ({len(members)})"
         for probe in lobovsky_case.PROBE_NAMES:
-            own = [lobovsky_case.ensemble_scores([m], cfg)[probe] for m in members]
-            e = mean[probe]
+            own = [o[probe] for o in own_of[res]]
+            e = mean_of[res][probe]
             cells = [
                 f"{e[k]:.2f}; {np.mean([o[k] for o in own]):.2f} ± "
                 f"{se([o[k] for o in own]):.2f}"
@@ -221,15 +233,13 @@ def lobovsky_summary(name: str = "lobovsky_members", jitter: float = 1e-6) -> No
     ordered = sorted(groups)
     for a, b in zip(ordered, ordered[1:], strict=False):
         for probe in lobovsky_case.PROBE_NAMES:
-            ends = []
-            for res in (a, b):
-                own = [
-                    lobovsky_case.ensemble_scores([m], cfg)[probe]["bias"]
-                    for m in groups[res]
-                ]
-                mean = lobovsky_case.ensemble_scores(groups[res], cfg)[probe]
-                ends.append((mean["bias"], se(own)))
-            (b0, s0), (b1, s1) = ends
+            (b0, s0), (b1, s1) = (
+                (
+                    mean_of[res][probe]["bias"],
+                    se([o[probe]["bias"] for o in own_of[res]]),
+                )
+                for res in (a, b)
+            )
             size = np.hypot(s0, s1)
             lines.append(
                 f"| {a} | {b} | {probe} | {b1 - b0:+.3f} | {size:.3f} | "
@@ -518,7 +528,7 @@ def scatter() -> None:
         if v.size == 0:
             return "-"
         sd = v.std(ddof=1) if v.size > 1 else 0.0
-        se = sd / np.sqrt(v.size)
+        se = standard_error(v)
         return f"{v.mean():.2f} ± {sd:.2f} (se {se:.2f}) [{v.min():.2f}-{v.max():.2f}]"
 
     filters = ("0ms", "2ms", "10ms")
@@ -555,10 +565,8 @@ def scatter() -> None:
             gaps = [1e3 * (t[1] - t[0]) for t in times if None not in t[:2]]
             gap = span(gaps, "{:.0f}") if gaps else "-"
             pair = sum(
-                t[0] is None
-                and t[1] is None
-                or None not in t[:2]
-                and abs(t[1] - t[0]) <= 0.005
+                (t[0] is None and t[1] is None)
+                or (None not in t[:2] and abs(t[1] - t[0]) <= 0.005)
                 for t in times
             )
             same = sum(
@@ -591,8 +599,8 @@ def changes(groups: dict) -> list[str]:
     )
 
     def mean_se(key, estimate, low_pass, q):
-        v = np.array([r[estimate][low_pass][q] for r in paper[key]], float)
-        return v.mean(), v.std(ddof=1) / np.sqrt(v.size)
+        v = [r[estimate][low_pass][q] for r in paper[key]]
+        return float(np.mean(v)), standard_error(v)
 
     def change(a, b, estimate, low_pass, q):
         if a not in paper or b not in paper:
