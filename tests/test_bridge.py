@@ -39,6 +39,39 @@ def test_section_geometry_is_slab_over_girders_with_the_given_mass():
     assert not np.any(sp.tag[sp.body == 0] != Tag.RIGID)
 
 
+@pytest.mark.parametrize("l0", [0.008, 0.006, 0.004, 0.003])
+def test_a_section_of_whole_layers_is_the_same_body_at_every_l0(l0):
+    # a 192 x 48 mm box (one girder as wide as the deck under the slab, as
+    # experiments/loads/box_deck.py builds it): every length a whole number of
+    # l0, so the lattice builds it exactly, filled, at each spacing
+    width, depth, soffit = 0.192, 0.048, 0.12
+    cfg = section(
+        f"numerics.l0={l0}",
+        f"bridge.deck_width={width}",
+        "bridge.slab_thickness=0.024",
+        "bridge.girder_depth=0.024",
+        "bridge.girders=1",
+        f"bridge.web_layers={round(width / l0)}",
+        f"bridge.flange_width={width}",
+        "bridge.overhang=0.0",
+        "bridge.still_water=0.072",
+        "bridge.clearance=0.048",
+    )
+    sp = bridge.scene_of(cfg)[1]
+    deck = sp.x[sp.body == sp.body.max()]
+    assert len(deck) == round(width / l0) * round(depth / l0)
+    np.testing.assert_allclose(
+        [deck[:, 0].min() - 0.5 * l0, deck[:, 0].max() + 0.5 * l0],
+        [cfg.bridge.x, cfg.bridge.x + width],
+        atol=1e-9,
+    )
+    np.testing.assert_allclose(
+        [deck[:, 1].min() - 0.5 * l0, deck[:, 1].max() + 0.5 * l0],
+        [soffit, soffit + depth],
+        atol=1e-9,
+    )
+
+
 @pytest.mark.parametrize(
     ("channel", "n_piers", "length"), [(0.6, 2, 0.58), (0.7, 4, 0.6)]
 )

@@ -8,7 +8,7 @@ equivalent depth, h = count l0^2 / (2 l0): the water's area per unit width,
 so a splash or an air gap cannot fool it as a free-surface search could.
 Beside h, the mean horizontal speed u of those particles.
 
-Gauges upstream of the deck (its upstream face at x = 1.11 m): 0.8, 1.0 and
+Gauges upstream of the deck (its upstream face at x = 1.2 m): 0.8, 1.0 and
 1.08 m. Per gauge: the bore's arrival (the first frame whose h, in a
 running mean of 3 frames, is above the still water by 30 mm, about half
 the bore's height: h counts whole particles, l0 / 2 at a time), and the
@@ -79,19 +79,22 @@ def gauge_scores(t, h, u, still: float) -> dict:
     return out
 
 
-def member(l0_mm: float, dtype: str, scheme: str, jitter: float, seed: int) -> dict:
+def member(l0_mm, dtype, scheme, jitter, seed, sets=(), tag="") -> dict:
+    """``bridge_scatter.member``'s run (``sets``: a variant's overrides,
+    named ``tag``) with the depth gauges read from its frames."""
     gauges = Gauges(l0_mm / 1000)
-    sets = (f"scene.jitter={jitter}", f"scene.seed={seed}")
-    run = one(l0_mm, dtype, scheme, sets, on_frames=gauges)
+    jittered = (*sets, f"scene.jitter={jitter}", f"scene.seed={seed}")
+    run = one(l0_mm, dtype, scheme, jittered, on_frames=gauges)
     t = np.asarray(gauges.step) * run["dt"]  # s
     h, u = np.asarray(gauges.h), np.asarray(gauges.u)
-    still = as_built(l0_mm)["still water"] / 1000  # m, as the lattice built it
+    still = as_built(l0_mm, sets)["still water"] / 1000  # m, as the lattice built it
     return {
         "l0_mm": l0_mm,
         "dtype": dtype,
         "scheme": scheme,
         "jitter": jitter,
         "seed": seed,
+        "tag": tag,
         "still_water": still,
         "impulse_over_W_ms": run["momentum"]["0ms"]["impulse_over_W_ms"],
         "peak_uplift": run["momentum"]["0ms"]["peak_uplift"],
@@ -108,7 +111,8 @@ def table(done: dict) -> str:
     groups: dict[tuple, list] = {}
     for r in done.values():
         if "failed" not in r:
-            groups.setdefault((r["l0_mm"], r["dtype"], r["scheme"]), []).append(r)
+            scheme = r["scheme"] + (f", {r['tag']}" if r.get("tag") else "")
+            groups.setdefault((r["l0_mm"], r["dtype"], scheme), []).append(r)
 
     span = store.span
     lines = [
@@ -118,7 +122,7 @@ def table(done: dict) -> str:
         "from 10 ms frames; arrival: h (3-frame running mean) above the still "
         f"water by {RISE * 1e3:g} mm; h and u: means over t = {LOADED[0]:g}-"
         f"{LOADED[1]:g} s, while the deck is loaded. The deck's upstream face is "
-        "at x = 1.11 m. Mean (min-max) over the members.",
+        "at x = 1.2 m. Mean (min-max) over the members.",
         "",
         "| l0 mm | dtype | scheme | members | still water mm | gauge x m | arrival s "
         "| h mm | u m/s | deck impulse over F_d, W ms |",
@@ -161,7 +165,7 @@ def chart(done: dict, path: Path) -> None:
         ax.plot(r["t"], h, colours[l0], lw=0.9, label=label)
     ax.set_xlabel("t, s")
     ax.set_ylabel("equivalent depth at x = 1.0 m, mm")
-    ax.set_title("the bore 0.11 m upstream of the deck, each member")
+    ax.set_title("the bore 0.2 m upstream of the deck, each member")
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

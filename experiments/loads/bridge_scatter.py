@@ -12,6 +12,7 @@ statistics can.
 
     python experiments/loads/bridge_scatter.py [--l0 8] [--members 6]
         [--jitter 1e-6] [--scheme paper] [--dtype float64]
+        [--set KEY=VALUE ... --tag NAME]   # a variant, e.g. bridge.flange_width=0.003
 
 Appends to results/bridge_scatter.json; ``plot.py`` writes the table.
 """
@@ -27,11 +28,15 @@ from bridge_convergence import one
 OUT = Path(__file__).parent / "results"
 
 
-def member(l0_mm: float, dtype: str, scheme: str, jitter: float, seed: int) -> dict:
-    sets = (f"scene.jitter={jitter}", f"scene.seed={seed}")
-    run = one(l0_mm, dtype, scheme, sets)
-    scalars = {k: v for k, v in run.items() if not isinstance(v, list)}  # no histories
-    return scalars | {"jitter": jitter, "seed": seed}
+def member(l0_mm, dtype, scheme, jitter, seed, sets=(), tag="") -> dict:
+    """One member's scalars (no histories): ``bridge_convergence.one`` with
+    its fluid start jittered by ``jitter`` l0 (seed ``seed``); ``sets``: the
+    overrides of a variant named ``tag`` ("" for the case as it is)."""
+    run = one(
+        l0_mm, dtype, scheme, (*sets, f"scene.jitter={jitter}", f"scene.seed={seed}")
+    )
+    scalars = {k: v for k, v in run.items() if not isinstance(v, list)}
+    return scalars | {"jitter": jitter, "seed": seed, "tag": tag}
 
 
 def member_arguments(ap: argparse.ArgumentParser, members: int) -> None:
@@ -42,18 +47,26 @@ def member_arguments(ap: argparse.ArgumentParser, members: int) -> None:
     ap.add_argument("--scheme", default="paper")
     ap.add_argument("--dtype", default="float64")
     ap.add_argument("--fresh", action="store_true")
+    ap.add_argument("--set", dest="sets", nargs="*", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--tag", default="", help="the variant's name (with --set)")
 
 
 def member_jobs(args) -> dict[str, dict]:
     """The members of ``member_arguments``' choice, keyed
-    "l0|dtype|scheme|jitter|seed", seeds 1..members: ``member``'s arguments."""
+    "l0|dtype|scheme|jitter|seed" (and "|tag" for a variant), seeds
+    1..members: ``member``'s arguments."""
+    if args.sets and not args.tag:
+        raise SystemExit("--set needs a --tag naming the variant")
+    suffix = f"|{args.tag}" if args.tag else ""
     return {
-        f"{l0:g}|{args.dtype}|{args.scheme}|{args.jitter:g}|{seed}": {
+        f"{l0:g}|{args.dtype}|{args.scheme}|{args.jitter:g}|{seed}{suffix}": {
             "l0_mm": l0,
             "dtype": args.dtype,
             "scheme": args.scheme,
             "jitter": args.jitter,
             "seed": seed,
+            "sets": tuple(args.sets),
+            "tag": args.tag,
         }
         for l0 in args.l0
         for seed in range(1, args.members + 1)

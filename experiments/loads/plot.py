@@ -1,11 +1,13 @@
 """Tables and charts of the load studies (``lobovsky.py``,
-``bridge_convergence.py``, ``bridge_scatter.py``) from their results files.
+``bridge_convergence.py``, ``bridge_scatter.py``, ``box_deck.py``) from
+their results files.
 
     python experiments/loads/plot.py
 
 Writes results/lobovsky.md and .png, results/lobovsky_ensemble.md and
-.png, results/bridge_convergence.md and .png and results/bridge_scatter.md
-(whatever of the results exists).
+.png, results/lobovsky_summary.md, results/bridge_convergence.md and .png,
+results/bridge_scatter.md, results/box_deck.md and
+results/deck_ensembles.png (whatever of the results exists).
 """
 
 from __future__ import annotations
@@ -498,22 +500,33 @@ def bridge() -> None:
     fig.savefig(OUT / "bridge_convergence.png", dpi=90)
 
 
-def scatter() -> None:
-    """The tables of ``bridge_scatter.py``: the members' spread, for both
-    estimates of the load, and how far each member's verdict hangs on the
-    bearings' low-pass."""
-    path = OUT / "bridge_scatter.json"
+SCATTER_CAPTION = (
+    "Bridge section, deck held, the same run with its fluid start jittered "
+    "(`bridge_scatter.py`, seeds 1..M)"
+)
+BOX_CAPTION = (
+    "The box deck of `box_deck.py` (192 x 48 mm, solid, the same body at every "
+    "l0), held, in the bore of the bridge section with lattice-exact water "
+    "depths; seeds 1..M of a 1e-6 l0 jitter"
+)
+
+
+def scatter(name: str = "bridge_scatter", caption: str = SCATTER_CAPTION) -> None:
+    """The tables of ``bridge_scatter.py`` (or of ``box_deck.py``, whose
+    members have the same form) from results/NAME.json to NAME.md: the
+    members' spread, for both estimates of the load, how far each member's
+    verdict hangs on the bearings' low-pass, and how the mean moves with l0
+    and precision."""
+    path = OUT / f"{name}.json"
     if not path.exists():
         return
     runs = [r for r in json.loads(path.read_text()).values() if "failed" not in r]
     groups: dict = {}
     for r in runs:
-        groups.setdefault(
-            (r["scheme"], r["dtype"], r["l0_mm"], r["jitter"]), []
-        ).append(r)
+        scheme = r["scheme"] + (f", {r['tag']}" if r.get("tag") else "")
+        groups.setdefault((scheme, r["dtype"], r["l0_mm"], r["jitter"]), []).append(r)
     lines = [
-        "Bridge section, deck held, the same run with its fluid start jittered "
-        "(`bridge_scatter.py`, seeds 1..M): mean ± standard deviation over the "
+        f"{caption}: mean ± standard deviation over the "
         "members (se: its standard error; min-max in brackets) of the load in W, "
         "momentum: the momentum exchange of (13); surface: the surface-integrated "
         "fluid pressure minus W; failure time of F_d = 0.5 W bearings in s.",
@@ -579,49 +592,166 @@ def scatter() -> None:
                 f"{counts} | {gap} | {pair} of {len(rs)} | {same} of {len(rs)} |"
             )
     lines += verdicts + changes(groups)
-    (OUT / "bridge_scatter.md").write_text("\n".join(lines) + "\n")
+    (OUT / f"{name}.md").write_text("\n".join(lines) + "\n")
+
+
+def ensembles_chart() -> None:
+    """results/deck_ensembles.png: the members' mean peak loads (± one
+    standard error) against l0, the I-girder section of ``bridge_scatter.py``
+    above, the box deck of ``box_deck.py`` below; uplift by both estimates
+    at each low-pass, and the 2 ms horizontal force. Variants of the
+    I-girder (``--tag``) are single markers."""
+    rows = [
+        (name, title, json.loads((OUT / f"{name}.json").read_text()))
+        for name, title in (
+            ("bridge_scatter", "I-girder section (as built, changes with l0)"),
+            ("box_deck", "box deck (the same body at every l0)"),
+        )
+        if (OUT / f"{name}.json").exists()
+    ]
+    if not rows:
+        return
+    fig, axes = plt.subplots(len(rows), 3, figsize=(14, 3.4 * len(rows)), squeeze=False)
+    panels = (
+        ("momentum", "peak_uplift", "peak F_v, W (momentum exchange)"),
+        ("surface", "peak_uplift", "peak F_v, W (surface pressure)"),
+        ("momentum", "peak_horizontal", "peak |F_h|, W (momentum exchange)"),
+    )
+    for ax_row, (_, title, done) in zip(axes, rows, strict=True):
+        groups: dict = {}
+        for r in done.values():
+            if "failed" not in r and r["scheme"] == "paper":
+                groups.setdefault((r.get("tag", ""), r["dtype"]), []).append(r)
+        for ax, (estimate, q, ylabel) in zip(ax_row, panels, strict=True):
+            filters = (
+                ("2ms", "10ms") if q == "peak_horizontal" else ("0ms", "2ms", "10ms")
+            )
+            largest = 0.0
+            for k, low_pass in enumerate(filters):
+                for (tag, dtype), rs in sorted(groups.items()):
+                    by_l0: dict = {}
+                    for r in rs:
+                        by_l0.setdefault(r["l0_mm"], []).append(
+                            r[estimate][low_pass][q]
+                        )
+                    l0 = sorted(by_l0)
+                    mean = [np.mean(by_l0[x]) for x in l0]
+                    se = [standard_error(by_l0[x]) for x in l0]
+                    largest = max(largest, *np.abs(mean))
+                    style = "D" if tag else ("o-" if dtype == "float64" else "s--")
+                    label = f"{low_pass} {dtype}"
+                    if tag:  # one legend entry for all the variants' markers
+                        label = (
+                            None
+                            if k or tag != min(t for t, _ in groups if t)
+                            else ("diamonds: the tagged variants of bridge_scatter.md")
+                        )
+                    ax.errorbar(
+                        l0,
+                        mean,
+                        se,
+                        fmt=style,
+                        color=f"C{k}",
+                        ms=4,
+                        capsize=2,
+                        alpha=1.0 if dtype == "float64" else 0.6,
+                        label=label,
+                    )
+            ax.axhline(0.5 if q == "peak_uplift" else 0.0, color="0.6", lw=0.6)
+            ax.set_xlabel("l0, mm")
+            ax.set_ylabel(ylabel)
+            if largest > 8:
+                ax.set_yscale("symlog", linthresh=1.0)  # raw spikes beside filtered
+            ax.invert_xaxis()
+            ax.set_title(title, fontsize=9)
+            ax.legend(fontsize=5)
+    fig.tight_layout()
+    fig.savefig(OUT / "deck_ensembles.png", dpi=80)
+    plt.close(fig)
+
+
+# Pairs of the I-girder section that build their slab in the same number of
+# layers at two l0 (the case builds one layer at 4-8 mm, two at 3 mm):
+# (label, the coarser run's key, the finer one's), keys as ``changes`` has them
+SAME_LAYERS = (
+    (
+        "4 mm with a two-layer slab to 3 mm as built (two layers), float32",
+        ("paper, two-layer slab", "float32", 4.0),
+        ("float32", 3.0),
+    ),
+    (
+        "4 mm as built (one layer) to 3 mm with a one-layer slab, float32",
+        ("float32", 4.0),
+        ("paper, one-layer slab, flanges as wide as the webs", "float32", 3.0),
+    ),
+)
 
 
 def changes(groups: dict) -> list[str]:
     """Table lines: how the members' mean moves from one l0 to the next finer
-    (float64) and from float64 to float32 at each l0, for the paper scheme
-    and both estimates, in % and in standard errors of the difference."""
+    (in each precision) and from float64 to float32 at each l0, for the
+    paper scheme and both estimates, in % and in standard errors of the
+    difference."""
     paper = {
         (dtype, float(l0)): rs
         for (scheme, dtype, l0, _), rs in groups.items()
         if scheme == "paper"
     }
+    variants = {
+        (scheme, dtype, float(l0)): rs
+        for (scheme, dtype, l0, _), rs in groups.items()
+        if scheme.startswith("paper, ")
+    }
     sizes = sorted({l0 for _, l0 in paper}, reverse=True)
     quantities = (
-        ("raw peak", "0ms", "peak_uplift"),
-        ("2 ms peak", "2ms", "peak_uplift"),
-        ("raw impulse", "0ms", "impulse_over_W_ms"),
+        ("raw peak, W", "0ms", "peak_uplift"),
+        ("2 ms peak, W", "2ms", "peak_uplift"),
+        ("raw impulse, W ms", "0ms", "impulse_over_W_ms"),
+        ("2 ms peak abs(F_h), W", "2ms", "peak_horizontal"),
     )
 
+    runs = paper | variants
+
     def mean_se(key, estimate, low_pass, q):
-        v = [r[estimate][low_pass][q] for r in paper[key]]
+        v = [r[estimate][low_pass][q] for r in runs[key]]
         return float(np.mean(v)), standard_error(v)
 
     def change(a, b, estimate, low_pass, q):
-        if a not in paper or b not in paper:
+        if a not in runs or b not in runs:
             return "-"
         (m1, s1), (m2, s2) = (mean_se(k, estimate, low_pass, q) for k in (a, b))
         return (
-            f"{100 * (m2 / m1 - 1):+.0f} % ({abs(m2 - m1) / np.hypot(s1, s2):.1f} SE)"
+            f"{m2 - m1:+.2f}, {100 * (m2 / m1 - 1):+.0f} % "
+            f"({abs(m2 - m1) / np.hypot(s1, s2):.1f} SE)"
         )
 
-    steps = [
-        (f"{a:g} to {b:g} mm, float64", ("float64", a), ("float64", b))
-        for a, b in zip(sizes, sizes[1:], strict=False)
-    ] + [
-        (f"{l0:g} mm, float32 against float64", ("float64", l0), ("float32", l0))
-        for l0 in sizes
-    ]
+    steps = (
+        [
+            (f"{a:g} to {b:g} mm, {dtype}", (dtype, a), (dtype, b))
+            for dtype in ("float64", "float32")
+            for a, b in zip(sizes, sizes[1:], strict=False)
+        ]
+        + [
+            (f"{l0:g} mm, float32 against float64", ("float64", l0), ("float32", l0))
+            for l0 in sizes
+        ]
+        + [
+            (f"{l0:g} mm, {dtype}: the case against {scheme[7:]}", (dtype, l0), key)
+            for key in sorted(variants)
+            for scheme, dtype, l0 in [key]
+        ]
+        + [
+            (label, a, b)
+            for label, a, b in SAME_LAYERS
+            if (a in variants or a in paper) and (b in variants or b in paper)
+        ]
+    )
     out = [
         "",
         "How the members' mean moves (paper scheme): from one l0 to the next "
-        "finer in float64, and from float64 to float32, in % and in standard "
-        "errors of the difference.",
+        "finer in each precision, from float64 to float32, and from the case "
+        "to each variant: the difference, in % and in standard errors of the "
+        "difference ('-': a run not made).",
         "",
         "| change | estimate | " + " | ".join(q[0] for q in quantities) + " |",
         "|---|---|" + "---|" * len(quantities),
@@ -642,3 +772,5 @@ if __name__ == "__main__":
     lobovsky_ensemble("lobovsky_members_at_1.61", "lobovsky_ensemble_at_1.61", False)
     bridge()
     scatter()
+    scatter("box_deck", BOX_CAPTION)
+    ensembles_chart()

@@ -25,16 +25,21 @@ from emps_jax.state import Tag
 OUT = Path(__file__).parent / "results"
 
 
-def as_built(l0_mm: float) -> dict:
-    """The built deck's and water's dimensions at l0 = ``l0_mm`` mm, in mm."""
+def as_built(l0_mm: float, sets: tuple = ()) -> dict:
+    """The built deck's and water's dimensions at l0 = ``l0_mm`` mm, in mm
+    (``sets``: more overrides of the case, as ``config.load`` takes them)."""
     l0 = l0_mm / 1000
-    cfg = config.load("bridge_section_2d", [f"numerics.l0={l0}"])
+    cfg = config.load("bridge_section_2d", [f"numerics.l0={l0}", *sets])
     _, sp = bridge.scene_of(cfg)
     deck = sp.x[sp.body == sp.body.max()]  # the deck is the last body
     fluid = sp.x[sp.tag == Tag.FLUID]
     b = cfg.bridge
     rows, counts = np.unique(deck[:, 1].round(9), return_counts=True)
     full = counts >= 0.9 * counts.max()  # the slab's rows span the deck
+    bottom = deck[:, 1].min()  # the flanges' row, and above it the webs'
+    per_girder = [
+        np.sum(np.isclose(deck[:, 1], bottom + k * l0)) / b.girders for k in (0, 1)
+    ]
     still = fluid[fluid[:, 0] > b.reservoir_length + 0.05]
     reservoir = fluid[fluid[:, 0] < b.reservoir_length - 0.05]
     return {
@@ -44,6 +49,8 @@ def as_built(l0_mm: float) -> dict:
         "deck depth": 1e3 * (deck[:, 1].max() - deck[:, 1].min() + l0),
         "deck bottom": 1e3 * (deck[:, 1].min() - l0 / 2),
         "deck width": 1e3 * (deck[:, 0].max() - deck[:, 0].min() + l0),
+        "flange width": 1e3 * per_girder[0] * l0,
+        "web": 1e3 * per_girder[1] * l0,
         "still water": 1e3 * (still[:, 1].max() + l0 / 2),
         "reservoir": 1e3 * (reservoir[:, 1].max() + l0 / 2),
         "asked": {
@@ -51,6 +58,8 @@ def as_built(l0_mm: float) -> dict:
             "deck depth": 1e3 * (b.slab_thickness + b.girder_depth),
             "deck bottom": 1e3 * (b.still_water + b.clearance),
             "deck width": 1e3 * b.deck_width,
+            "flange width": 1e3 * b.flange_width,
+            "web": f"{b.web_layers} layer",
             "still water": 1e3 * b.still_water,
             "reservoir": 1e3 * b.reservoir_height,
         },
@@ -69,7 +78,12 @@ def main() -> None:
         "",
         "| l0 | deck particles | " + " | ".join(keys) + " |",
         "|---|---|" + "---|" * len(keys),
-        "| asked | | " + " | ".join(f"{built[0]['asked'][k]:g}" for k in keys) + " |",
+        "| asked | | "
+        + " | ".join(
+            f"{v:g}" if isinstance(v := built[0]["asked"][k], float) else v
+            for k in keys
+        )
+        + " |",
     ]
     for r in built:
         lines.append(
