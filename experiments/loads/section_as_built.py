@@ -66,6 +66,18 @@ def as_built(l0_mm: float, sets: tuple = ()) -> dict:
     }
 
 
+# The variants of bridge_scatter.py's tagged rows (docs/loads.md, "The drop
+# at 3 mm"): (l0 in mm, their overrides)
+VARIANTS = {
+    "flanges as wide as the webs": (3, ("bridge.flange_width=0.003",)),
+    "one-layer slab, flanges as wide as the webs": (
+        3,
+        ("bridge.flange_width=0.003", "bridge.slab_thickness=0.003"),
+    ),
+    "two-layer slab": (4, ("bridge.slab_thickness=0.008",)),
+}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--l0", type=float, nargs="+", default=[8, 6, 4, 3])
@@ -74,7 +86,8 @@ def main() -> None:
     keys = list(built[0]["asked"])
     lines = [
         "The bridge section of `bridge_section_2d` as built at each l0 "
-        "(`section_as_built.py`), mm; the first row is what the case asks for.",
+        "(`section_as_built.py`), mm; the first row is what the case asks for, "
+        "the last three the variants of `bridge_scatter.py`'s tagged rows.",
         "",
         "| l0 | deck particles | " + " | ".join(keys) + " |",
         "|---|---|" + "---|" * len(keys),
@@ -85,9 +98,12 @@ def main() -> None:
         )
         + " |",
     ]
-    for r in built:
+    variants = [
+        (f"{l0:g}, {tag}", as_built(l0, sets)) for tag, (l0, sets) in VARIANTS.items()
+    ]
+    for label, r in [(f"{r['l0']:g}", r) for r in built] + variants:
         lines.append(
-            f"| {r['l0']:g} | {r['deck particles']} | "
+            f"| {label} | {r['deck particles']} | "
             + " | ".join(f"{r[k]:.4g}" for k in keys)
             + " |"
         )
