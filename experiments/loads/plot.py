@@ -675,6 +675,16 @@ def ensembles_chart() -> None:
 # (label, the coarser run's key, the finer one's), keys as ``changes`` has them
 SAME_LAYERS = (
     (
+        "8 to 6 mm, both with a two-layer slab, float32",
+        ("paper, two-layer slab", "float32", 8.0),
+        ("paper, two-layer slab", "float32", 6.0),
+    ),
+    (
+        "6 to 4 mm, both with a two-layer slab, float32",
+        ("paper, two-layer slab", "float32", 6.0),
+        ("paper, two-layer slab", "float32", 4.0),
+    ),
+    (
         "4 mm with a two-layer slab to 3 mm as built (two layers), float32",
         ("paper, two-layer slab", "float32", 4.0),
         ("float32", 3.0),

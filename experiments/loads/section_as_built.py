@@ -67,15 +67,18 @@ def as_built(l0_mm: float, sets: tuple = ()) -> dict:
 
 
 # The variants of bridge_scatter.py's tagged rows (docs/loads.md, "The drop
-# at 3 mm"): (l0 in mm, their overrides)
-VARIANTS = {
-    "flanges as wide as the webs": (3, ("bridge.flange_width=0.003",)),
-    "one-layer slab, flanges as wide as the webs": (
+# at 3 mm"): (tag, l0 in mm, their overrides)
+VARIANTS = (
+    ("flanges as wide as the webs", 3, ("bridge.flange_width=0.003",)),
+    (
+        "one-layer slab, flanges as wide as the webs",
         3,
         ("bridge.flange_width=0.003", "bridge.slab_thickness=0.003"),
     ),
-    "two-layer slab": (4, ("bridge.slab_thickness=0.008",)),
-}
+    ("two-layer slab", 4, ("bridge.slab_thickness=0.008",)),
+    ("two-layer slab", 6, ("bridge.slab_thickness=0.012",)),
+    ("two-layer slab", 8, ("bridge.slab_thickness=0.016",)),
+)
 
 
 def main() -> None:
@@ -87,7 +90,7 @@ def main() -> None:
     lines = [
         "The bridge section of `bridge_section_2d` as built at each l0 "
         "(`section_as_built.py`), mm; the first row is what the case asks for, "
-        "the last three the variants of `bridge_scatter.py`'s tagged rows.",
+        "the last rows the variants of `bridge_scatter.py`'s tagged rows.",
         "",
         "| l0 | deck particles | " + " | ".join(keys) + " |",
         "|---|---|" + "---|" * len(keys),
@@ -98,9 +101,7 @@ def main() -> None:
         )
         + " |",
     ]
-    variants = [
-        (f"{l0:g}, {tag}", as_built(l0, sets)) for tag, (l0, sets) in VARIANTS.items()
-    ]
+    variants = [(f"{l0:g}, {tag}", as_built(l0, sets)) for tag, l0, sets in VARIANTS]
     for label, r in [(f"{r['l0']:g}", r) for r in built] + variants:
         lines.append(
             f"| {label} | {r['deck particles']} | "
