@@ -673,16 +673,24 @@ def ensembles_chart() -> None:
 # Pairs of the I-girder section that build their slab in the same number of
 # layers at two l0 (the case builds one layer at 4-8 mm, two at 3 mm):
 # (label, the coarser run's key, the finer one's), keys as ``changes`` has them
+TWO_LAYERS = "paper, two-layer slab"
 SAME_LAYERS = (
-    (
-        "8 to 6 mm, both with a two-layer slab, float32",
-        ("paper, two-layer slab", "float32", 8.0),
-        ("paper, two-layer slab", "float32", 6.0),
+    *(
+        (
+            f"{a:g} to {b:g} mm, both with a two-layer slab, {dtype}",
+            (TWO_LAYERS, dtype, a),
+            (TWO_LAYERS, dtype, b),
+        )
+        for dtype in ("float64", "float32")
+        for a, b in ((8.0, 6.0), (6.0, 4.0))
     ),
-    (
-        "6 to 4 mm, both with a two-layer slab, float32",
-        ("paper, two-layer slab", "float32", 6.0),
-        ("paper, two-layer slab", "float32", 4.0),
+    *(
+        (
+            f"{l0:g} mm with a two-layer slab, float32 against float64",
+            (TWO_LAYERS, "float64", l0),
+            (TWO_LAYERS, "float32", l0),
+        )
+        for l0 in (8.0, 6.0, 4.0)
     ),
     (
         "4 mm with a two-layer slab to 3 mm as built (two layers), float32",
