@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import store
 from bridge_convergence import one
-from bridge_scatter import member_arguments, member_jobs
+from bridge_scatter import jittered, member_arguments, member_jobs
 from section_as_built import as_built
 
 from emps_jax import analysis
@@ -83,8 +83,7 @@ def member(l0_mm, dtype, scheme, jitter, seed, sets=(), tag="") -> dict:
     """``bridge_scatter.member``'s run (``sets``: a variant's overrides,
     named ``tag``) with the depth gauges read from its frames."""
     gauges = Gauges(l0_mm / 1000)
-    jittered = (*sets, f"scene.jitter={jitter}", f"scene.seed={seed}")
-    run = one(l0_mm, dtype, scheme, jittered, on_frames=gauges)
+    run = one(l0_mm, dtype, scheme, jittered(sets, jitter, seed), on_frames=gauges)
     t = np.asarray(gauges.step) * run["dt"]  # s
     h, u = np.asarray(gauges.h), np.asarray(gauges.u)
     still = as_built(l0_mm, sets)["still water"] / 1000  # m, as the lattice built it
@@ -111,8 +110,8 @@ def table(done: dict) -> str:
     groups: dict[tuple, list] = {}
     for r in done.values():
         if "failed" not in r:
-            scheme = r["scheme"] + (f", {r['tag']}" if r.get("tag") else "")
-            groups.setdefault((r["l0_mm"], r["dtype"], scheme), []).append(r)
+            key = (r["l0_mm"], r["dtype"], store.scheme_label(r))
+            groups.setdefault(key, []).append(r)
 
     span = store.span
     lines = [

@@ -28,13 +28,17 @@ from bridge_convergence import one
 OUT = Path(__file__).parent / "results"
 
 
+def jittered(sets: tuple, jitter: float, seed: int) -> tuple[str, ...]:
+    """A variant's overrides ``sets`` with the fluid start jittered by
+    ``jitter`` l0 (seed ``seed``)."""
+    return (*sets, f"scene.jitter={jitter}", f"scene.seed={seed}")
+
+
 def member(l0_mm, dtype, scheme, jitter, seed, sets=(), tag="") -> dict:
     """One member's scalars (no histories): ``bridge_convergence.one`` with
-    its fluid start jittered by ``jitter`` l0 (seed ``seed``); ``sets``: the
-    overrides of a variant named ``tag`` ("" for the case as it is)."""
-    run = one(
-        l0_mm, dtype, scheme, (*sets, f"scene.jitter={jitter}", f"scene.seed={seed}")
-    )
+    its fluid start jittered (``jittered``); ``sets``: the overrides of a
+    variant named ``tag`` ("" for the case as it is)."""
+    run = one(l0_mm, dtype, scheme, jittered(sets, jitter, seed))
     scalars = {k: v for k, v in run.items() if not isinstance(v, list)}
     return scalars | {"jitter": jitter, "seed": seed, "tag": tag}
 

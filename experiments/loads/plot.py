@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 import lobovsky as lobovsky_case  # noqa: E402  (this folder's lobovsky.py)
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from store import LOADED, span  # noqa: E402  (this folder's store.py)
+from store import LOADED, scheme_label, span  # noqa: E402  (this folder's store.py)
 
 from emps_jax import analysis  # noqa: E402
 
@@ -523,8 +523,8 @@ def scatter(name: str = "bridge_scatter", caption: str = SCATTER_CAPTION) -> Non
     runs = [r for r in json.loads(path.read_text()).values() if "failed" not in r]
     groups: dict = {}
     for r in runs:
-        scheme = r["scheme"] + (f", {r['tag']}" if r.get("tag") else "")
-        groups.setdefault((scheme, r["dtype"], r["l0_mm"], r["jitter"]), []).append(r)
+        key = (scheme_label(r), r["dtype"], r["l0_mm"], r["jitter"])
+        groups.setdefault(key, []).append(r)
     lines = [
         f"{caption}: mean ± standard deviation over the "
         "members (se: its standard error; min-max in brackets) of the load in W, "
@@ -595,6 +595,9 @@ def scatter(name: str = "bridge_scatter", caption: str = SCATTER_CAPTION) -> Non
     (OUT / f"{name}.md").write_text("\n".join(lines) + "\n")
 
 
+VARIANTS_LABEL = "diamonds: the tagged variants of bridge_scatter.md"
+
+
 def ensembles_chart() -> None:
     """results/deck_ensembles.png: the members' mean peak loads (± one
     standard error) against l0, the I-girder section of ``bridge_scatter.py``
@@ -627,6 +630,7 @@ def ensembles_chart() -> None:
                 ("2ms", "10ms") if q == "peak_horizontal" else ("0ms", "2ms", "10ms")
             )
             largest = 0.0
+            variants_named = False
             for k, low_pass in enumerate(filters):
                 for (tag, dtype), rs in sorted(groups.items()):
                     by_l0: dict = {}
@@ -641,11 +645,8 @@ def ensembles_chart() -> None:
                     style = "D" if tag else ("o-" if dtype == "float64" else "s--")
                     label = f"{low_pass} {dtype}"
                     if tag:  # one legend entry for all the variants' markers
-                        label = (
-                            None
-                            if k or tag != min(t for t, _ in groups if t)
-                            else ("diamonds: the tagged variants of bridge_scatter.md")
-                        )
+                        label = None if variants_named else VARIANTS_LABEL
+                        variants_named = True
                     ax.errorbar(
                         l0,
                         mean,
@@ -694,7 +695,7 @@ SAME_LAYERS = (
     ),
     (
         "4 mm with a two-layer slab to 3 mm as built (two layers), float32",
-        ("paper, two-layer slab", "float32", 4.0),
+        (TWO_LAYERS, "float32", 4.0),
         ("float32", 3.0),
     ),
     (
@@ -758,11 +759,7 @@ def changes(groups: dict) -> list[str]:
             for key in sorted(variants)
             for scheme, dtype, l0 in [key]
         ]
-        + [
-            (label, a, b)
-            for label, a, b in SAME_LAYERS
-            if (a in variants or a in paper) and (b in variants or b in paper)
-        ]
+        + [(label, a, b) for label, a, b in SAME_LAYERS if a in runs and b in runs]
     )
     out = [
         "",

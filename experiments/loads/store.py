@@ -26,6 +26,12 @@ def span(values, fmt: str = "{:.3f}") -> str:
     )
 
 
+def scheme_label(run: dict) -> str:
+    """A member's scheme and, for a variant (``--tag``), its name:
+    "paper" or "paper, two-layer slab" (the tables' scheme column)."""
+    return run["scheme"] + (f", {run['tag']}" if run.get("tag") else "")
+
+
 def run_all(
     path: Path,
     jobs: dict[str, dict],
