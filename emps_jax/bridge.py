@@ -286,6 +286,64 @@ def superstructure_mass(cfg: Config) -> float:
     return b.mass_per_length * (y1 - y0)
 
 
+def layers_to_separate(cfg: Config) -> int:
+    """The fewest particle layers a plate needs so that the number-density and
+    gradient sums (radius r_e, eqs. (2)(9)) of the fluid on one side do not
+    reach the fluid on the other: those particles lie (layers + 1) l0 apart
+    straight across, so it takes (layers + 1) l0 >= r_e."""
+    nu = cfg.numerics
+    return max(1, math.ceil(max(nu.re_density, nu.re_gradient) - 1e-9) - 1)
+
+
+def thin_members(cfg: Config) -> dict[str, int]:
+    """The members of the deck built thinner than ``layers_to_separate``:
+    {name: particle layers as built}, in the order slab, webs, flange wings,
+    fairing (the flanges only where they overhang the web)."""
+    b, l0 = cfg.bridge, cfg.numerics.l0
+    if not b.enabled:
+        return {}
+    need = layers_to_separate(cfg)
+    wings = round((b.flange_width - b.web_layers * l0) / (2 * l0)) > 0
+    built = {
+        "slab": _layers(b.slab_thickness, l0),
+        "webs": b.web_layers,
+        "flange wings": b.flange_layers if wings else need,
+        "fairing": 1 if b.fairing else need,
+    }
+    return {name: n for name, n in built.items() if n < need}
+
+
+def section_notes(cfg: Config) -> list[str]:
+    """One line naming the deck members that the kernel reaches across
+    (``thin_members``), for the run's log: their load depends on how many
+    layers the lattice gives them, so it does not converge as l0 falls (at
+    l0 = 4 mm the default section's one-layer slab took twice the overshoot
+    impulse of a two-layer one, docs/loads.md)."""
+    thin = thin_members(cfg)
+    if not thin:
+        return []
+    need, l0 = layers_to_separate(cfg), cfg.numerics.l0
+    re = max(cfg.numerics.re_density, cfg.numerics.re_gradient)
+    names = [f"{name} ({n} layer{'s' * (n != 1)})" for name, n in thin.items()]
+    mend = {
+        "slab": f"bridge.slab_thickness >= {need * l0:.4g} m",
+        "webs": f"bridge.web_layers = {need}",
+        "flange wings": f"bridge.flange_layers = {need}",
+    }
+    fixes = [mend[name] for name in thin if name in mend]
+    fairing = " (the fairing is always one layer)" if "fairing" in thin else ""
+    return [
+        f"bridge: at l0 = {l0:g} m the deck's "
+        + (", ".join(names[:-1]) + " and " if len(names) > 1 else "")
+        + f"{names[-1]} "
+        f"{'is' if len(thin) == 1 else 'are'} thinner than {need} layers, and "
+        f"r_e = {re:g} l0 reaches across, so the water on the two sides "
+        "interacts through the member (on the slab, measured: its layer count, "
+        "not l0, set the deck's overshoot impulse; docs/loads.md, the drop at "
+        "3 mm). For loads that compare across l0, set " + ", ".join(fixes) + fairing
+    ]
+
+
 def scene_of(cfg: Config):
     """(the configuration with the bridge's water and piers in its scene,
     the scene's particles with the deck as the last body): the bridge as a

@@ -43,7 +43,7 @@ def _run(args) -> int:
     import jax
     import numpy as np
 
-    from . import bearings, io, plots, scene
+    from . import bearings, bridge, io, plots, scene
     from .rollout import Simulation, SimulationError
 
     if args.restart:
@@ -78,7 +78,7 @@ def _run(args) -> int:
         f"{sim.n_frames - sim.frame_index} frames of {sim.save_every} steps, {cfg.numerics.dtype}, "
         f"{jax.default_backend()}" + (f", {args.slabs} slabs" if args.slabs > 1 else "")
     )
-    for note in scene.tank_notes(cfg, sim.particles):
+    for note in scene.tank_notes(cfg, sim.particles) + bridge.section_notes(cfg):
         print(f"emps: {note}")
     try:
         stats = sim.run(

@@ -72,6 +72,37 @@ def test_a_section_of_whole_layers_is_the_same_body_at_every_l0(l0):
     )
 
 
+@pytest.mark.parametrize("l0", [0.008, 0.004, 0.003])
+def test_the_run_names_the_members_built_thinner_than_the_kernel_reaches(l0):
+    cfg = section(f"numerics.l0={l0}")
+    b = cfg.bridge
+    sp = bridge.scene_of(cfg)[1]
+    deck = sp.x[sp.body == sp.body.max()]
+    rows, counts = np.unique(deck[:, 1].round(9), return_counts=True)
+    slab = int(np.sum(counts >= 0.9 * counts.max()))  # rows spanning the deck
+    flange, web = counts[0] // b.girders, counts[1] // b.girders
+    built = {"slab": slab, "webs": web, "flange wings": b.flange_layers}
+    if flange == web:  # no wings: the flange is the web's foot
+        del built["flange wings"]
+    # r_e = 2.1 l0 reaches across one layer (fluid 2 l0 apart), not two
+    assert bridge.layers_to_separate(cfg) == 2
+    assert bridge.thin_members(cfg) == {k: n for k, n in built.items() if n < 2}
+    (note,) = bridge.section_notes(cfg)
+    assert "bridge.web_layers = 2" in note
+    assert ("bridge.slab_thickness" in note) == (slab < 2)
+    thick = section(
+        f"numerics.l0={l0}",
+        f"bridge.slab_thickness={2 * l0}",
+        "bridge.web_layers=2",
+        "bridge.flange_layers=2",
+    )
+    assert bridge.thin_members(thick) == {} and bridge.section_notes(thick) == []
+    # the reach sets the layers needed: fluid (n + 1) l0 apart across n layers
+    assert bridge.layers_to_separate(section("numerics.re_gradient=3.1")) == 3
+    exact = section("numerics.re_gradient=2.0", "numerics.re_density=2.0")
+    assert bridge.layers_to_separate(exact) == 1  # w(r_e) = 0: no reach
+
+
 @pytest.mark.parametrize(
     ("channel", "n_piers", "length"), [(0.6, 2, 0.58), (0.7, 4, 0.6)]
 )
