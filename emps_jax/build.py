@@ -269,6 +269,7 @@ def build(cfg: Config, dt: float | None = None) -> Assembly:
         diffusion=nu.scheme == "stabilised" and nu.density_diffusion > 0,
         shifting=nu.scheme == "stabilised" and nu.shifting > 0,
         corrected_gradient=nu.gradient == "corrected",
+        round_positions=nu.round_positions == "float32",
         drop_escaped=nu.on_escape == "drop",
         surface_bearing_load=cfg.bridge.bearing_load == "surface",
     )
@@ -282,6 +283,8 @@ def build(cfg: Config, dt: float | None = None) -> Assembly:
         builder=builder_for(nu.neighbour_builder, len(sp.tag)),
     )
     params = make_params(cfg, sp, tm, body_prm, bearing_prm)
+    if static.round_positions:  # as a float32 run starts
+        sp = dataclasses.replace(sp, x=np.asarray(sp.x, np.float32).astype(float))
     state = initial_state(
         sp, com, held, dead_load, jnp.dtype(nu.dtype), static.continuity
     )

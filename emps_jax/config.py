@@ -94,6 +94,11 @@ class Numerics:
     # div r below which a particle is at the free surface and is not shifted;
     # 0: 1.5 in 2D, 2.75 in 3D (DualSPHysics' thresholds)
     shifting_surface: float = 0.0
+    # "float32": a float64 run that rounds every position it forms (r*, and
+    # r^{k+1} after shifting and the bodies' move) to float32, so float32's
+    # position rounding alone can be told from its arithmetic (a diagnostic,
+    # docs/loads.md); "": positions kept in the run's dtype
+    round_positions: str = ""
     dt: float = 0.0  # s; 0: from courant and the other limits
     courant: float = 0.2  # acoustic Courant number c dt / l0 when dt = 0
     max_courant: float = 0.5  # guard: larger c dt / l0 is refused
@@ -545,6 +550,16 @@ def validate(cfg: Config) -> None:
     if nu.dtype not in ("float32", "float64"):
         raise ConfigError(
             f"numerics.dtype must be float32 or float64, got {nu.dtype!r}"
+        )
+    if nu.round_positions not in ("", "float32"):
+        raise ConfigError(
+            'numerics.round_positions must be "" (off) or "float32", got '
+            f"{nu.round_positions!r}"
+        )
+    if nu.round_positions and nu.dtype != "float64":
+        raise ConfigError(
+            "numerics.round_positions = 'float32' is for float64 runs (a float32 "
+            f"run rounds its positions already), got numerics.dtype = {nu.dtype!r}"
         )
     if nu.neighbour_builder not in ("auto", "strips", "jax-md"):
         raise ConfigError(

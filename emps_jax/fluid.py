@@ -107,7 +107,7 @@ def make_step(
         bodies, held, force, torque, x_new, v_new = move_bodies(
             static, params, state, x_new, v_new, surface
         )
-        new = pt.replace(x=x_new, v=v_new, p=p, n=n)
+        new = pt.replace(x=stored(static, x_new), v=v_new, p=p, n=n)
         if static.continuity:
             new = new.replace(diffused=pt.diffused + sums["diffused"])
         checked = _checked(
@@ -198,7 +198,16 @@ def predict(static: Static, params: Params, pt: Particles, idx):
     if static.collision:
         v = v + sums["hit"]
     v_star = jnp.where(is_moving(pt.tag)[:, None], v + params.dt * accel, 0.0)
-    return v_star, pt.x + params.dt * v_star
+    return v_star, stored(static, pt.x + params.dt * v_star)
+
+
+def stored(static: Static, x):
+    """Positions x (N, d) as the run keeps them: rounded to float32 and back
+    with ``numerics.round_positions`` (a float64 run that shares float32's
+    position rounding but not its arithmetic), else x itself. Differences
+    of nearby float32 numbers are exact, so the pairs' x_j - x_i are then
+    those a float32 run forms from the same positions."""
+    return x.astype(jnp.float32).astype(x.dtype) if static.round_positions else x
 
 
 def predictor_sums(static: Static, params: Params, x, v, tag, idx) -> dict:

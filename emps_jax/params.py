@@ -54,6 +54,8 @@ class Static:
     ``design.Setup(adjoint="gather")``).  surface_bearing_load: the bearings
     (16) compare the surface-integrated pressure plus the self-weight
     instead of the F of (13) (``bridge.bearing_load = "surface"``).
+    round_positions: every position the step forms is rounded to float32
+    (``numerics.round_positions``, a float64 run's diagnostic).
     """
 
     dim: int
@@ -72,6 +74,7 @@ class Static:
     diffusion: bool = False
     shifting: bool = False
     corrected_gradient: bool = False
+    round_positions: bool = False
     drop_escaped: bool = False
     pair_adjoint: bool = False
     surface_bearing_load: bool = False

@@ -157,3 +157,35 @@ def test_escape_stops_the_run_when_dropping_is_off_or_used_up(overrides):
     state, _ = step(sim.params, state, nbr)
     assert int(state.error) & Error.ESCAPED and int(state.dropped) == 0
     assert int(state.particles.tag[k]) == Tag.FLUID
+
+
+def test_rounded_positions_are_float32s_and_track_a_float32_run():
+    # numerics.round_positions: a float64 run keeping float32's positions
+    steps = 40
+
+    def positions(*overrides):
+        sim = small_column(*overrides)
+        step = jax.jit(fluid.make_step(sim.static, sim.neighbours))
+        state, nbr = sim.state, sim.allocate(sim.state, 0)
+        for _ in range(steps):
+            state, nbr = step(sim.params, state, nbr)
+        return np.asarray(state.particles.x, np.float64)
+
+    rounded = positions("numerics.round_positions=float32")
+    np.testing.assert_array_equal(rounded, rounded.astype(np.float32))
+    single = positions("numerics.dtype=float32")
+    double = positions()
+    # a rounding decision flips now and then (one float32 ulp), but most
+    # coordinates are float32's exactly, where float64's nearly never are
+    same_rounded = np.mean(rounded == single)
+    same_double = np.mean(double == single)
+    off_rounded, off_double = (np.abs(a - single).mean() for a in (rounded, double))
+    print("coordinates equal to float32's:", same_rounded, same_double)
+    print("mean |x - x_float32|, m: rounded", off_rounded, "float64", off_double)
+    assert same_rounded > 0.75 and same_double < 0.1  # measured 0.89, 0.0
+    assert off_rounded < 0.2 * off_double  # measured 0.09
+
+
+def test_rounding_positions_is_refused_for_a_float32_run():
+    with pytest.raises(config.ConfigError, match="numerics.round_positions"):
+        small_column("numerics.round_positions=float32", "numerics.dtype=float32")
