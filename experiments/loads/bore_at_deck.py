@@ -144,7 +144,7 @@ def table(done: dict) -> str:
 
 
 def chart(done: dict, path: Path) -> None:
-    """The h histories at 1.0 m, one colour per l0."""
+    """The h histories at 1.0 m, one colour per l0, float64 dashed."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -152,16 +152,17 @@ def chart(done: dict, path: Path) -> None:
 
     k = GAUGES.index(1.0)
     fig, ax = plt.subplots(figsize=(7, 3.5))
-    colours = {}
+    colours, labelled = {}, set()
     for r in sorted(done.values(), key=lambda r: -r.get("l0_mm", 0)):
         if "failed" in r:
             continue
-        l0 = r["l0_mm"]
-        first = l0 not in colours
+        l0, dtype = r["l0_mm"], r["dtype"]
         colours.setdefault(l0, f"C{len(colours)}")
         h = 1e3 * np.asarray(r["h"])[:, k]
-        label = f"l0 = {l0:g} mm ({r['dtype']})" if first else None
-        ax.plot(r["t"], h, colours[l0], lw=0.9, label=label)
+        label = None if (l0, dtype) in labelled else f"l0 = {l0:g} mm ({dtype})"
+        labelled.add((l0, dtype))
+        style = "--" if dtype == "float64" else "-"
+        ax.plot(r["t"], h, style, color=colours[l0], lw=0.9, label=label)
     ax.set_xlabel("t, s")
     ax.set_ylabel("equivalent depth at x = 1.0 m, mm")
     ax.set_title("the bore 0.2 m upstream of the deck, each member")
