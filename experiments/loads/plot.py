@@ -595,15 +595,15 @@ def scatter(name: str = "bridge_scatter", caption: str = SCATTER_CAPTION) -> Non
     (OUT / f"{name}.md").write_text("\n".join(lines) + "\n")
 
 
-VARIANTS_LABEL = "diamonds: the tagged variants of bridge_scatter.md"
+VARIANTS_LABEL = "diamonds: the tagged variants of %s.md"
 
 
 def ensembles_chart() -> None:
     """results/deck_ensembles.png: the members' mean peak loads (± one
     standard error) against l0, the I-girder section of ``bridge_scatter.py``
     above, the box deck of ``box_deck.py`` below; uplift by both estimates
-    at each low-pass, and the 2 ms horizontal force. Variants of the
-    I-girder (``--tag``) are single markers."""
+    at each low-pass, and the 2 and 10 ms horizontal force. Variants
+    (``--tag``) are single markers."""
     rows = [
         (name, title, json.loads((OUT / f"{name}.json").read_text()))
         for name, title in (
@@ -620,7 +620,7 @@ def ensembles_chart() -> None:
         ("surface", "peak_uplift", "peak F_v, W (surface pressure)"),
         ("momentum", "peak_horizontal", "peak |F_h|, W (momentum exchange)"),
     )
-    for ax_row, (_, title, done) in zip(axes, rows, strict=True):
+    for ax_row, (name, title, done) in zip(axes, rows, strict=True):
         groups: dict = {}
         for r in done.values():
             if "failed" not in r and r["scheme"] == "paper":
@@ -645,7 +645,7 @@ def ensembles_chart() -> None:
                     style = "D" if tag else ("o-" if dtype == "float64" else "s--")
                     label = f"{low_pass} {dtype}"
                     if tag:  # one legend entry for all the variants' markers
-                        label = None if variants_named else VARIANTS_LABEL
+                        label = None if variants_named else VARIANTS_LABEL % name
                         variants_named = True
                     ax.errorbar(
                         l0,
@@ -705,6 +705,19 @@ SAME_LAYERS = (
     ),
 )
 
+# float32 against float64 runs that round their positions to float32
+# (numerics.round_positions, box_deck.py's tagged members): what float32's
+# position rounding alone does, and what its arithmetic adds
+ROUNDED = "paper, positions rounded to float32"
+ROUNDED_PAIRS = tuple(
+    (
+        f"{l0:g} mm, float32 against float64 with float32's positions",
+        (ROUNDED, "float64", l0),
+        ("float32", l0),
+    )
+    for l0 in (8.0, 6.0, 4.0, 3.0)
+)
+
 
 def changes(groups: dict) -> list[str]:
     """Table lines: how the members' mean moves from one l0 to the next finer
@@ -727,6 +740,7 @@ def changes(groups: dict) -> list[str]:
         ("2 ms peak, W", "2ms", "peak_uplift"),
         ("raw impulse, W ms", "0ms", "impulse_over_W_ms"),
         ("2 ms peak abs(F_h), W", "2ms", "peak_horizontal"),
+        ("10 ms peak abs(F_h), W", "10ms", "peak_horizontal"),
     )
 
     runs = paper | variants
@@ -759,7 +773,11 @@ def changes(groups: dict) -> list[str]:
             for key in sorted(variants)
             for scheme, dtype, l0 in [key]
         ]
-        + [(label, a, b) for label, a, b in SAME_LAYERS if a in runs and b in runs]
+        + [
+            (label, a, b)
+            for label, a, b in SAME_LAYERS + ROUNDED_PAIRS
+            if a in runs and b in runs
+        ]
     )
     out = [
         "",
