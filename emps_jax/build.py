@@ -199,17 +199,24 @@ def make_params(cfg: Config, sp: scene.SceneParticles, tm: Timing, bodies, beari
 
 
 def initial_state(
-    sp: scene.SceneParticles, com, held, load, dtype, carried: bool = False
+    sp: scene.SceneParticles,
+    com,
+    held,
+    load,
+    dtype,
+    carried: bool = False,
+    position_dtype=None,
 ) -> State:
     """Particles of ``sp`` at rest (n = p = 0 until the first list), bodies
     at rest at ``com`` (B, 3), bearings ``held`` (B,) with the load filter
     starting from ``load`` (B, 3) N; ``carried``: the stabilised scheme's
-    ``Particles.diffused``, zeros (None otherwise)."""
+    ``Particles.diffused``, zeros (None otherwise); positions in
+    ``position_dtype`` (``dtype`` by default), the rest in ``dtype``."""
     f64 = _float64()
     n = sp.x.shape[0]
     return State(
         particles=Particles(
-            x=jnp.asarray(sp.x, dtype),
+            x=jnp.asarray(sp.x, position_dtype or dtype),
             v=jnp.zeros(sp.x.shape, dtype),
             p=jnp.zeros(n, dtype),
             n=jnp.zeros(n, dtype),
@@ -236,7 +243,8 @@ def build(cfg: Config, dt: float | None = None) -> Assembly:
     shares one step); refused past the stability limit. Switches JAX to
     float64 if the case asks for it.
     """
-    if cfg.numerics.dtype == "float64" and not jax.config.jax_enable_x64:
+    wide = cfg.numerics.dtype == "float64" or cfg.numerics.positions == "float64"
+    if wide and not jax.config.jax_enable_x64:
         jax.config.update("jax_enable_x64", True)
     _, sp = bridge.scene_of(cfg)
     tm = timing(cfg, sp.fluid_height, dt)
@@ -286,7 +294,13 @@ def build(cfg: Config, dt: float | None = None) -> Assembly:
     if static.round_positions:  # as a float32 run starts
         sp = dataclasses.replace(sp, x=np.asarray(sp.x, np.float32).astype(float))
     state = initial_state(
-        sp, com, held, dead_load, jnp.dtype(nu.dtype), static.continuity
+        sp,
+        com,
+        held,
+        dead_load,
+        jnp.dtype(nu.dtype),
+        static.continuity,
+        jnp.dtype(nu.positions) if nu.positions else None,
     )
     return Assembly(static, params, state, neighbours, sp, tm)
 

@@ -99,6 +99,12 @@ class Numerics:
     # position rounding alone can be told from its arithmetic (a diagnostic,
     # docs/loads.md); "": positions kept in the run's dtype
     round_positions: str = ""
+    # "float64": a float32 run that keeps positions in float64 and forms
+    # each pair's x_j - x_i in float64 before rounding it to float32, the
+    # rest in float32 (as DualSPHysics' double positions): float32's
+    # rounding of positions, which grows as l0 falls, is gone (docs/loads.md);
+    # "": positions in the run's dtype
+    positions: str = ""
     dt: float = 0.0  # s; 0: from courant and the other limits
     courant: float = 0.2  # acoustic Courant number c dt / l0 when dt = 0
     max_courant: float = 0.5  # guard: larger c dt / l0 is refused
@@ -560,6 +566,16 @@ def validate(cfg: Config) -> None:
         raise ConfigError(
             "numerics.round_positions = 'float32' is for float64 runs (a float32 "
             f"run rounds its positions already), got numerics.dtype = {nu.dtype!r}"
+        )
+    if nu.positions not in ("", "float64"):
+        raise ConfigError(
+            f'numerics.positions must be "" (the run\'s dtype) or "float64", got '
+            f"{nu.positions!r}"
+        )
+    if nu.positions and nu.dtype != "float32":
+        raise ConfigError(
+            "numerics.positions = 'float64' is for float32 runs (a float64 run "
+            f"keeps them in float64 already), got numerics.dtype = {nu.dtype!r}"
         )
     if nu.neighbour_builder not in ("auto", "strips", "jax-md"):
         raise ConfigError(

@@ -190,7 +190,7 @@ def predict(static: Static, params: Params, pt: Particles, idx):
     n_all = pt.x.shape[0]
     sums = predictor_sums(static, params, pt.x, pt.v, pt.tag, idx)
     sums = {k: kernels.pad_rows(a, n_all) for k, a in sums.items()}
-    accel = params.gravity.astype(pt.x.dtype)
+    accel = params.gravity.astype(pt.v.dtype)
     v = pt.v
     if static.viscous:
         scale = kernels.laplacian_scale(static.dim, params.ref_laplacian)
@@ -246,8 +246,12 @@ def density_and_pressure(static: Static, params: Params, x, idx, tag):
     particles; dummies and padding get P = 0 (and dummy rows, past the rows
     with pressure, n = 0). Returns (n, p), each (N,)."""
     rows = _rows(static, x.shape[0])[1]
-    count = adjoints.density_sum if static.pair_adjoint else kernels.number_density
-    n = count(x, idx, tag, static.re_density, static.l0, rows)
+    if static.pair_adjoint:
+        n = adjoints.density_sum(x, idx, tag, static.re_density, static.l0, rows)
+    else:
+        n = kernels.number_density(
+            x, idx, tag, static.re_density, static.l0, rows, params.rho0.dtype
+        )
     n = kernels.pad_rows(n, x.shape[0])
     p = pressure(n, params.ref_density.n0, params.rho0, params.c, has_pressure(tag))
     return n, p
@@ -325,7 +329,7 @@ def stabilised_sums(static: Static, params: Params, x_star, n, p, idx, tag) -> d
             )
         return out
 
-    vector, zeros = jnp.zeros((rows, dim), x_star.dtype), jnp.zeros(rows, x_star.dtype)
+    vector, zeros = jnp.zeros((rows, dim), p.dtype), jnp.zeros(rows, p.dtype)
     init = {"grad_p": vector}
     if static.diffusion:
         init["diff"] = zeros
@@ -414,7 +418,7 @@ def correct(static: Static, params: Params, x_star, v_star, n, grad_p, tag):
     """Step 4: u^{k+1} = u* - dt/rho <grad P> (2), r^{k+1} = r* + dt du;
     body particles take the push with their body's density. grad_p: (N, d)
     Pa/m. Returns (r^{k+1}, u^{k+1}), (N, d)."""
-    dtype = x_star.dtype
+    dtype = v_star.dtype
     if static.local_density:
         rho = density(n, params.ref_density.n0, params.rho0)
         inv_rho = 1.0 / jnp.maximum(rho, params.rho0)
@@ -434,7 +438,7 @@ def move_bodies(static: Static, params: Params, state: State, x_new, v_new, surf
     body's self-weight, where ``static.surface_bearing_load``; the motion
     always takes the F of (13). Returns (bodies, bearings, F (B, 3),
     N (B, 3), x, v with the body particles placed)."""
-    rows, dim, dtype = static.body_rows, static.dim, x_new.dtype
+    rows, dim = static.body_rows, static.dim
     force, torque = rigid.loads(
         state.bodies,
         params.bodies,
@@ -452,8 +456,8 @@ def move_bodies(static: Static, params: Params, state: State, x_new, v_new, surf
     bodies, xb, vb = rigid.move(
         state.bodies, params.bodies, force, torque, static.body_of, params.dt, held.held
     )
-    x_new = x_new.at[rows].set(xb[:, :dim].astype(dtype))
-    v_new = v_new.at[rows].set(vb[:, :dim].astype(dtype))
+    x_new = x_new.at[rows].set(xb[:, :dim].astype(x_new.dtype))
+    v_new = v_new.at[rows].set(vb[:, :dim].astype(v_new.dtype))
     return bodies, held, force, torque, x_new, v_new
 
 
@@ -470,8 +474,8 @@ def surface_pressure_force(static: Static, x, p, idx, tag, combine=None):
     combine: as ``make_step``'s ``partition.combine_bodies`` (across slabs)."""
     rows, dim = static.body_rows, static.dim
     if static.n_bodies == 0 or len(rows) == 0:
-        return jnp.zeros((static.n_bodies, 3), x.dtype)
-    pairs = kernels.pairs_of_rows(x, idx, tag, rows, static.l0)
+        return jnp.zeros((static.n_bodies, 3), p.dtype)
+    pairs = kernels.pairs_of_rows(x, idx, tag, rows, static.l0, p.dtype)
     wet = pairs.valid & (pairs.tag_j == Tag.FLUID)
     coef = jnp.where(wet, p[pairs.j] * kernels.weight(pairs.r, static.re_density), 0.0)
     push = [-jnp.sum(coef * d / pairs.r, axis=1) for d in pairs.dx]  # (M,) each

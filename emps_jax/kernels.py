@@ -152,7 +152,7 @@ class Pairs(NamedTuple):
     tag_j: Array
 
 
-def pairs_of(x: Array, idx: Array, tag: Array, safe_r: float) -> Pairs:
+def pairs_of(x: Array, idx: Array, tag: Array, safe_r: float, dtype=None) -> Pairs:
     """Pairs of the first R particles with their neighbours in idx (R, K)
     (N marks an empty slot), R <= N: the rows of the list that a pass needs
     (particles are ordered fluid, rigid, wall, dummy, so the moving ones and
@@ -163,27 +163,34 @@ def pairs_of(x: Array, idx: Array, tag: Array, safe_r: float) -> Pairs:
     dx is d arrays shaped like r, gathered one coordinate at a time: XLA on
     CPU handles a minor axis of 2 or 3 poorly (the 2D 90 k gradient pass
     19.5 -> 9.7 ms against one (R, K, d) gather, ``CHANGELOG.md``).
+
+    dtype: that of the pair arithmetic, x's by default; a float32 run that
+    keeps float64 positions (``numerics.positions``) forms x_j - x_i in
+    float64 and rounds only the difference.
     """
     rows = idx.shape[0]
-    return _pairs(x, idx, lambda c: c[:rows, None], tag, safe_r)
+    return _pairs(x, idx, lambda c: c[:rows, None], tag, safe_r, dtype)
 
 
-def _pairs(x: Array, idx: Array, own, tag: Array, safe_r: float) -> Pairs:
+def _pairs(x: Array, idx: Array, own, tag: Array, safe_r: float, dtype=None) -> Pairs:
     """Pairs of the rows of idx (R, K); own(c): a coordinate (N,) at those
     rows, (R, 1)."""
     n = x.shape[0]
     j = jnp.minimum(idx, n - 1)
-    dx = tuple(c[j] - own(c) for c in components(x))
+    dtype = x.dtype if dtype is None else dtype
+    dx = tuple((c[j] - own(c)).astype(dtype) for c in components(x))
     r2 = dot(dx, dx)
     valid = (idx < n) & (r2 > 0.0)
     r2 = jnp.where(valid, r2, safe_r * safe_r)
     return Pairs(dx=dx, r=jnp.sqrt(r2), r2=r2, valid=valid, j=j, tag_j=tag[j])
 
 
-def pairs_of_rows(x: Array, idx: Array, tag: Array, rows, safe_r: float) -> Pairs:
+def pairs_of_rows(
+    x: Array, idx: Array, tag: Array, rows, safe_r: float, dtype=None
+) -> Pairs:
     """``pairs_of`` for the particles ``rows`` (M,) int (any rows, e.g. the
     bodies'), with their neighbours in idx (N, K)."""
-    return _pairs(x, idx[rows], lambda c: c[rows][:, None], tag, safe_r)
+    return _pairs(x, idx[rows], lambda c: c[rows][:, None], tag, safe_r, dtype)
 
 
 def surface_sum(dim: int, l0: float, re: float) -> float:
@@ -240,10 +247,10 @@ def field_sum(term, x, fields, tag, idx, rows: int, init, safe_r: float):
     (f_i, (rows, 1)) and at its neighbours (f_j, (rows, K)), vectors as a
     ``Vector``; x: (N, d); idx: (R_list, K), R_list >= rows. ``term``
     returns a pytree shaped like ``init`` whose (rows, d) leaves are
-    ``Vector``s of pairs.
+    ``Vector``s of pairs. The pairs' arithmetic is in init's dtype.
     """
     fields, acc = _split(fields), _split(init)
-    pairs = pairs_of(x, idx[:rows], tag, safe_r)
+    pairs = pairs_of(x, idx[:rows], tag, safe_r, jax.tree.leaves(init)[0].dtype)
     own = jax.tree.map(lambda a: a[:rows, None], fields)
     nb = jax.tree.map(lambda a: a[pairs.j], fields)
     leaves, tree = jax.tree.flatten(term(pairs, own, nb))
@@ -335,7 +342,7 @@ def neighbourhood_minimum(x, idx, tag, p, re: float, rows: int, safe_r: float) -
     of the first ``rows`` rows (Koshizuka & Oka 1996): (rows,) Pa. (The
     list reaches re + skin; without the radius P_hat would hang on the
     skin and on when the list was built.)"""
-    pairs = pairs_of(x, idx[:rows], tag, safe_r)
+    pairs = pairs_of(x, idx[:rows], tag, safe_r, p.dtype)
     mask = pairs.valid & pushes(pairs.tag_j) & (pairs.r2 < re * re)
     least = jnp.min(jnp.where(mask, p[pairs.j], jnp.inf), axis=1)
     return jnp.minimum(p[:rows], least)
@@ -424,11 +431,13 @@ def collision_term(
 
 
 def number_density(
-    x: Array, idx: Array, tag: Array, re: float, safe_r: float, rows=None
+    x: Array, idx: Array, tag: Array, re: float, safe_r: float, rows=None, dtype=None
 ) -> Array:
     """n_i = sum_j w(r_ij) (eq. 9 without rho0 / n0) of the first ``rows``
-    rows of idx (all by default). Returns (rows,)."""
+    rows of idx (all by default), in ``dtype`` (x's by default). Returns
+    (rows,)."""
     rows = idx.shape[0] if rows is None else rows
+    dtype = x.dtype if dtype is None else dtype
     return field_sum(
         lambda pr, _i, _j: density_term(pr, re),
         x,
@@ -436,7 +445,7 @@ def number_density(
         tag,
         idx,
         rows,
-        jnp.zeros(rows, x.dtype),
+        jnp.zeros(rows, dtype),
         safe_r,
     )
 
@@ -465,7 +474,7 @@ def pressure_gradient(
         tag,
         idx,
         rows,
-        jnp.zeros_like(x[:rows]),
+        jnp.zeros((rows, x.shape[1]), p.dtype),
         safe_r,
     )
     return gradient_scale(x.shape[1], ref) * total
@@ -484,8 +493,8 @@ def _corrected_pressure_gradient(x, idx, tag, p, re, ref, safe_r, rows: int):
 
     entries = dim * (dim + 1) // 2
     init = {
-        "dp": jnp.zeros((rows, dim), x.dtype),
-        "m": tuple(jnp.zeros(rows, x.dtype) for _ in range(entries)),
+        "dp": jnp.zeros((rows, dim), p.dtype),
+        "m": tuple(jnp.zeros(rows, p.dtype) for _ in range(entries)),
     }
     sums = field_sum(term, x, fields, tag, idx, rows, init, safe_r)
     return corrected_gradient(sums["dp"], sums["m"], dim, ref)

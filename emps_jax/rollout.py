@@ -393,9 +393,12 @@ class Simulation:
 
     def restore(self, frame: io.Frame) -> None:
         """Continue from a saved frame (``io.Frame``, no leading axis)."""
-        s, dtype = self.state, self.state.particles.x.dtype
+        s, dtype = self.state, self.state.particles.p.dtype
         pt = s.particles.replace(
-            **{k: jnp.asarray(getattr(frame, k), dtype) for k in ("x", "v", "p", "n")},
+            **{
+                k: jnp.asarray(getattr(frame, k), getattr(s.particles, k).dtype)
+                for k in ("x", "v", "p", "n")
+            },
             tag=jnp.asarray(frame.tag, jnp.int8),
         )
         # a stabilised run's diffused part of n: the frame's, or (files

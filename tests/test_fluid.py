@@ -189,3 +189,39 @@ def test_rounded_positions_are_float32s_and_track_a_float32_run():
 def test_rounding_positions_is_refused_for_a_float32_run():
     with pytest.raises(config.ConfigError, match="numerics.round_positions"):
         small_column("numerics.round_positions=float32", "numerics.dtype=float32")
+
+
+def test_float64_positions_keep_a_float32_run_nearer_float64():
+    # numerics.positions = "float64": positions and each pair's x_j - x_i
+    # in float64, the rest of a float32 run in float32
+    steps = 40
+
+    def after(*overrides):
+        sim = small_column(*overrides)
+        step = jax.jit(fluid.make_step(sim.static, sim.neighbours))
+        state, nbr = sim.state, sim.allocate(sim.state, 0)
+        for _ in range(steps):
+            state, nbr = step(sim.params, state, nbr)
+        return state.particles
+
+    mixed = after("numerics.dtype=float32", "numerics.positions=float64")
+    assert mixed.x.dtype == jnp.float64
+    assert {a.dtype for a in (mixed.v, mixed.p, mixed.n)} == {jnp.dtype(jnp.float32)}
+    single, double = after("numerics.dtype=float32"), after()
+    for name in ("x", "p"):
+        ref = np.asarray(getattr(double, name))
+        off_mixed = np.abs(np.asarray(getattr(mixed, name), float) - ref).max()
+        off_single = np.abs(np.asarray(getattr(single, name), float) - ref).max()
+        print(
+            name,
+            "largest difference from float64: mixed",
+            off_mixed,
+            "float32",
+            off_single,
+        )
+        assert off_mixed < 0.3 * off_single  # measured 0.11 (x), 0.11 (p)
+
+
+def test_float64_positions_are_refused_for_a_float64_run():
+    with pytest.raises(config.ConfigError, match="numerics.positions"):
+        small_column("numerics.positions=float64")
