@@ -159,17 +159,20 @@ def test_escape_stops_the_run_when_dropping_is_off_or_used_up(overrides):
     assert int(state.particles.tag[k]) == Tag.FLUID
 
 
+def particles_after(*overrides, steps: int = 40):
+    """small_column's particles after ``steps`` steps."""
+    sim = small_column(*overrides)
+    step = jax.jit(fluid.make_step(sim.static, sim.neighbours))
+    state, nbr = sim.state, sim.allocate(sim.state, 0)
+    for _ in range(steps):
+        state, nbr = step(sim.params, state, nbr)
+    return state.particles
+
+
 def test_rounded_positions_are_float32s_and_track_a_float32_run():
     # numerics.round_positions: a float64 run keeping float32's positions
-    steps = 40
-
     def positions(*overrides):
-        sim = small_column(*overrides)
-        step = jax.jit(fluid.make_step(sim.static, sim.neighbours))
-        state, nbr = sim.state, sim.allocate(sim.state, 0)
-        for _ in range(steps):
-            state, nbr = step(sim.params, state, nbr)
-        return np.asarray(state.particles.x, np.float64)
+        return np.asarray(particles_after(*overrides).x, np.float64)
 
     rounded = positions("numerics.round_positions=float32")
     np.testing.assert_array_equal(rounded, rounded.astype(np.float32))
@@ -194,16 +197,7 @@ def test_rounding_positions_is_refused_for_a_float32_run():
 def test_float64_positions_keep_a_float32_run_nearer_float64():
     # numerics.positions = "float64": positions and each pair's x_j - x_i
     # in float64, the rest of a float32 run in float32
-    steps = 40
-
-    def after(*overrides):
-        sim = small_column(*overrides)
-        step = jax.jit(fluid.make_step(sim.static, sim.neighbours))
-        state, nbr = sim.state, sim.allocate(sim.state, 0)
-        for _ in range(steps):
-            state, nbr = step(sim.params, state, nbr)
-        return state.particles
-
+    after = particles_after
     mixed = after("numerics.dtype=float32", "numerics.positions=float64")
     assert mixed.x.dtype == jnp.float64
     assert {a.dtype for a in (mixed.v, mixed.p, mixed.n)} == {jnp.dtype(jnp.float32)}
