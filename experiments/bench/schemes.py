@@ -46,12 +46,13 @@ SCHEMES = {
 }
 
 
-def case_config(case_name: str, scheme: str = "paper"):
-    """The Config of one case of ``profile.CASES`` with one row of SCHEMES."""
+def case_config(case_name: str, scheme: str = "paper", rows: dict = SCHEMES):
+    """The Config of one case of ``profile.CASES`` (float32) with one row of
+    ``rows`` (its overrides; SCHEMES by default)."""
     case, res, tank, extra = CASES[case_name]
     sets = [f"numerics.l0={A / res}", "numerics.dtype=float32", f"scene.tank={tank}"]
     sets += [extra] if extra else []
-    return config.load(case, sets + SCHEMES[scheme])
+    return config.load(case, sets + rows[scheme])
 
 
 def fluid_count(case_name: str) -> int:
@@ -59,9 +60,9 @@ def fluid_count(case_name: str) -> int:
     return bridge.scene_of(case_config(case_name))[1].counts["fluid"]
 
 
-def scan_of(case_name: str, scheme: str):
-    """(jitted scan of 10 steps, args, 10, particles) of one row of SCHEMES."""
-    sim = Simulation.from_config(case_config(case_name, scheme))
+def scan_of(case_name: str, scheme: str, rows: dict = SCHEMES):
+    """(jitted scan of 10 steps, args, 10, particles) of one row of ``rows``."""
+    sim = Simulation.from_config(case_config(case_name, scheme, rows))
     nbr = sim.neighbours.allocate(sim.state.particles.x)
     step = fluid.make_step(sim.static, sim.neighbours)
 

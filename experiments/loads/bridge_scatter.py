@@ -47,6 +47,9 @@ def member_arguments(ap: argparse.ArgumentParser, members: int) -> None:
     """The options that pick the members: l0s, how many, jitter, scheme, dtype."""
     ap.add_argument("--l0", type=float, nargs="+", default=[8])
     ap.add_argument("--members", type=int, default=members)
+    ap.add_argument(
+        "--first-seed", type=int, default=1, help="seeds first .. first + members - 1"
+    )
     ap.add_argument("--jitter", type=float, default=1e-6)
     ap.add_argument("--scheme", default="paper")
     ap.add_argument("--dtype", default="float64")
@@ -58,7 +61,7 @@ def member_arguments(ap: argparse.ArgumentParser, members: int) -> None:
 def member_jobs(args) -> dict[str, dict]:
     """The members of ``member_arguments``' choice, keyed
     "l0|dtype|scheme|jitter|seed" (and "|tag" for a variant), seeds
-    1..members: ``member``'s arguments."""
+    first_seed.. (1 by default), ``members`` of them: ``member``'s arguments."""
     if args.sets and not args.tag:
         raise SystemExit("--set needs a --tag naming the variant")
     suffix = f"|{args.tag}" if args.tag else ""
@@ -73,7 +76,7 @@ def member_jobs(args) -> dict[str, dict]:
             "tag": args.tag,
         }
         for l0 in args.l0
-        for seed in range(1, args.members + 1)
+        for seed in range(args.first_seed, args.first_seed + args.members)
     }
 
 

@@ -521,6 +521,7 @@ def scatter(name: str = "bridge_scatter", caption: str = SCATTER_CAPTION) -> Non
     if not path.exists():
         return
     runs = [r for r in json.loads(path.read_text()).values() if "failed" not in r]
+    runs += repeated(OUT / f"{name}_repeat.json")
     groups: dict = {}
     for r in runs:
         key = (scheme_label(r), r["dtype"], r["l0_mm"], r["jitter"])
@@ -593,6 +594,19 @@ def scatter(name: str = "bridge_scatter", caption: str = SCATTER_CAPTION) -> Non
             )
     lines += verdicts + changes(groups)
     (OUT / f"{name}.md").write_text("\n".join(lines) + "\n")
+
+
+def repeated(path: Path) -> list[dict]:
+    """The members of a second ensemble of a case (``box_deck.py --file
+    box_deck_repeat --first-seed 9``), tagged "second ensemble, seeds a-b" so
+    that ``changes`` sets them against the first: what two ensembles of one
+    case differ by, in their own standard errors."""
+    if not path.exists():
+        return []
+    runs = [r for r in json.loads(path.read_text()).values() if "failed" not in r]
+    seeds = [r["seed"] for r in runs]
+    tag = f"second ensemble, seeds {min(seeds)}-{max(seeds)}"
+    return [dict(r, tag=tag) for r in runs]
 
 
 VARIANTS_LABEL = "diamonds: the tagged variants of %s.md"
@@ -714,6 +728,17 @@ ROUNDED_PAIRS = tuple(
         f"{l0:g} mm, float32 against float64 with float32's positions",
         (ROUNDED, "float64", l0),
         ("float32", l0),
+    )
+    for l0 in (8.0, 6.0, 4.0, 3.0)
+)
+# float64 against float32 runs that keep their positions in float64
+# (numerics.positions, box_deck.py's tagged members)
+MIXED = "paper, positions in float64"
+ROUNDED_PAIRS += tuple(
+    (
+        f"{l0:g} mm, float64 against float32 with float64 positions",
+        ("float64", l0),
+        (MIXED, "float32", l0),
     )
     for l0 in (8.0, 6.0, 4.0, 3.0)
 )
