@@ -101,6 +101,12 @@ def _layers(thickness: float, l0: float) -> int:
     return max(1, round(thickness / l0))
 
 
+def _wing_layers(b: Bridge, l0: float) -> int:
+    """Whole layers by which the bottom flange overhangs its web on each
+    side (0: the flange is as wide as the web)."""
+    return max(0, round((b.flange_width - b.web_layers * l0) / (2 * l0)))
+
+
 def soffit(b: Bridge, l0: float) -> float:
     """Height of the girders' underside above the bed, m, on a lattice face."""
     return face(b.still_water + b.clearance, l0)
@@ -147,7 +153,7 @@ def superstructure(cfg: Config) -> list[Block]:
     boxes = [box(x0, x1, z_slab, z_top)]
     web = b.web_layers * l0
     # the flange overhangs the web by whole layers on both sides
-    wing = max(0, round((b.flange_width - web) / (2 * l0))) * l0
+    wing = _wing_layers(b, l0) * l0
     z_flange = z_s + b.flange_layers * l0
     for xc in girder_centres(b):
         left = _centred(xc, b.web_layers, 0.5 * (x0 + x1), l0)
@@ -286,13 +292,17 @@ def superstructure_mass(cfg: Config) -> float:
     return b.mass_per_length * (y1 - y0)
 
 
+def _reach(cfg: Config) -> float:
+    """r_e of the number-density and gradient sums (eqs. (2)(9)), in l0."""
+    return max(cfg.numerics.re_density, cfg.numerics.re_gradient)
+
+
 def layers_to_separate(cfg: Config) -> int:
     """The fewest particle layers a plate needs so that the number-density and
     gradient sums (radius r_e, eqs. (2)(9)) of the fluid on one side do not
     reach the fluid on the other: those particles lie (layers + 1) l0 apart
     straight across, so it takes (layers + 1) l0 >= r_e."""
-    nu = cfg.numerics
-    return max(1, math.ceil(max(nu.re_density, nu.re_gradient) - 1e-9) - 1)
+    return max(1, math.ceil(_reach(cfg) - 1e-9) - 1)
 
 
 def thin_members(cfg: Config) -> dict[str, int]:
@@ -302,14 +312,12 @@ def thin_members(cfg: Config) -> dict[str, int]:
     b, l0 = cfg.bridge, cfg.numerics.l0
     if not b.enabled:
         return {}
+    built = {"slab": _layers(b.slab_thickness, l0), "webs": b.web_layers}
+    if _wing_layers(b, l0) > 0:
+        built["flange wings"] = b.flange_layers
+    if b.fairing:
+        built["fairing"] = 1
     need = layers_to_separate(cfg)
-    wings = round((b.flange_width - b.web_layers * l0) / (2 * l0)) > 0
-    built = {
-        "slab": _layers(b.slab_thickness, l0),
-        "webs": b.web_layers,
-        "flange wings": b.flange_layers if wings else need,
-        "fairing": 1 if b.fairing else need,
-    }
     return {name: n for name, n in built.items() if n < need}
 
 
@@ -323,7 +331,6 @@ def section_notes(cfg: Config) -> list[str]:
     if not thin:
         return []
     need, l0 = layers_to_separate(cfg), cfg.numerics.l0
-    re = max(cfg.numerics.re_density, cfg.numerics.re_gradient)
     names = [f"{name} ({n} layer{'s' * (n != 1)})" for name, n in thin.items()]
     mend = {
         "slab": f"bridge.slab_thickness >= {need * l0:.4g} m",
@@ -337,7 +344,7 @@ def section_notes(cfg: Config) -> list[str]:
         + (", ".join(names[:-1]) + " and " if len(names) > 1 else "")
         + f"{names[-1]} "
         f"{'is' if len(thin) == 1 else 'are'} thinner than {need} layers, and "
-        f"r_e = {re:g} l0 reaches across, so the water on the two sides "
+        f"r_e = {_reach(cfg):g} l0 reaches across, so the water on the two sides "
         "interacts through the member (on the slab, measured: its layer count, "
         "not l0, set the deck's overshoot impulse; docs/loads.md, the drop at "
         "3 mm). For loads that compare across l0, set " + ", ".join(fixes) + fairing

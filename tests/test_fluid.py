@@ -197,11 +197,10 @@ def test_rounding_positions_is_refused_for_a_float32_run():
 def test_float64_positions_keep_a_float32_run_nearer_float64():
     # numerics.positions = "float64": positions and each pair's x_j - x_i
     # in float64, the rest of a float32 run in float32
-    after = particles_after
-    mixed = after("numerics.dtype=float32", "numerics.positions=float64")
+    mixed = particles_after("numerics.dtype=float32", "numerics.positions=float64")
     assert mixed.x.dtype == jnp.float64
     assert {a.dtype for a in (mixed.v, mixed.p, mixed.n)} == {jnp.dtype(jnp.float32)}
-    single, double = after("numerics.dtype=float32"), after()
+    single, double = particles_after("numerics.dtype=float32"), particles_after()
     for name in ("x", "p"):
         ref = np.asarray(getattr(double, name))
         off_mixed = np.abs(np.asarray(getattr(mixed, name), float) - ref).max()

@@ -719,22 +719,21 @@ SAME_LAYERS = (
     ),
 )
 
-# float32 against float64 runs that round their positions to float32
-# (numerics.round_positions, box_deck.py's tagged members): what float32's
-# position rounding alone does, and what its arithmetic adds
+# The position-precision variants of box_deck.py's and bridge_scatter.py's
+# tagged members against the plain precisions: float32 against float64 runs
+# that round their positions to float32 (numerics.round_positions), then
+# float64 against float32 runs that keep theirs in float64
+# (numerics.positions)
 ROUNDED = "paper, positions rounded to float32"
-ROUNDED_PAIRS = tuple(
+MIXED = "paper, positions in float64"
+PRECISION_PAIRS = tuple(
     (
         f"{l0:g} mm, float32 against float64 with float32's positions",
         (ROUNDED, "float64", l0),
         ("float32", l0),
     )
     for l0 in (8.0, 6.0, 4.0, 3.0)
-)
-# float64 against float32 runs that keep their positions in float64
-# (numerics.positions, box_deck.py's tagged members)
-MIXED = "paper, positions in float64"
-ROUNDED_PAIRS += tuple(
+) + tuple(
     (
         f"{l0:g} mm, float64 against float32 with float64 positions",
         ("float64", l0),
@@ -800,7 +799,7 @@ def changes(groups: dict) -> list[str]:
         ]
         + [
             (label, a, b)
-            for label, a, b in SAME_LAYERS + ROUNDED_PAIRS
+            for label, a, b in SAME_LAYERS + PRECISION_PAIRS
             if a in runs and b in runs
         ]
     )
