@@ -8,7 +8,16 @@ the paper step, in turns in one process (``schemes.py``'s case and timing):
   position divergence from -W'(r) / r = 5 alpha (1 - q/2)^3 / h^2, with no
   division by r (``kernels.concentration_gradient_term`` divides); this
   changes the shift by round-off (about 1e-5 of it in float32), so every
-  stabilised result would move as a 1e-6 l0 jitter moves it.
+  stabilised result would move as a 1e-6 l0 jitter moves it;
+* "+ one division a pair": that, and the MPS weights (4)(5) and the
+  gradient's 1/r^2 formed from one 1/r per pair (re/r as re (1/r), 1/r^2 as
+  (1/r)^2), the pass then dividing once where it divided three times.
+
+The pair loop that XLA emits for these passes on CPU is scalar: its sums
+run over the K neighbours in order, and LLVM does not vectorise a float
+sum it may not reorder (``XLA_FLAGS=--xla_dump_to=DIR`` writes the loop's
+LLVM IR; the stabilised pass's has no vector instruction). A pair's cost
+is then the latency and count of its scalar operations.
 
 Neither is the package's code: each is patched in while its step is traced.
 The step after 10 steps is compared with the stabilised one as it is.
@@ -81,6 +90,29 @@ def position_divergence(pairs, support: float, dim: int):
     return wendland_over_r(pairs, support, dim) * pairs.r2
 
 
+def _weights_from_inverse(pairs, re: float):
+    """(1/r, the inverse computed once; re/r as re times it), shaped like
+    pairs.r: what the MPS weights (4)(5) and the gradient's 1/r^2 share."""
+    inverse = 1.0 / pairs.r
+    return inverse, re * inverse
+
+
+def gradient_one_division(pairs, p_sum, re: float):
+    """``kernels.gradient_term`` with 1/r^2 as (1/r)^2 and re/r as re (1/r)."""
+    inverse, re_over_r = _weights_from_inverse(pairs, re)
+    w = jnp.where(pairs.r < re, re_over_r - pairs.r / re, 0.0)
+    mask = pairs.valid & kernels.pushes(pairs.tag_j)
+    coef = jnp.where(mask, p_sum * w * (inverse * inverse), 0.0)
+    return kernels.scaled(coef, pairs.dx)
+
+
+def diffusion_one_division(pairs, dn, fluid_pair, re: float):
+    """``kernels.density_diffusion_term`` with re/r as re (1/r)."""
+    _, re_over_r = _weights_from_inverse(pairs, re)
+    w = jnp.where(pairs.r < re, re_over_r + pairs.r / re - 2.0, 0.0)
+    return jnp.where(pairs.valid & fluid_pair, dn * w, 0.0)
+
+
 # each row: (scheme of schemes.SCHEMES, [(module, name, replacement)])
 FORMS = {
     "paper": ("paper", []),
@@ -95,6 +127,16 @@ FORMS = {
             (fluid, "surface_treated", surface_treated_by_component),
             (kernels, "concentration_gradient_term", concentration_gradient),
             (kernels, "position_divergence_term", position_divergence),
+        ],
+    ),
+    "stabilised, + one division a pair": (
+        "stabilised",
+        [
+            (fluid, "surface_treated", surface_treated_by_component),
+            (kernels, "concentration_gradient_term", concentration_gradient),
+            (kernels, "position_divergence_term", position_divergence),
+            (kernels, "gradient_term", gradient_one_division),
+            (kernels, "density_diffusion_term", diffusion_one_division),
         ],
     ),
 }
@@ -149,6 +191,12 @@ def pass_alone(case: str) -> dict:
         ),
         "stabilised pass, division-free Wendland": (
             FORMS["stabilised, + division-free Wendland"][1][1:],
+            lambda x, n, p, idx: fluid.stabilised_sums(
+                static, params, x, n, p, idx, pt.tag
+            ),
+        ),
+        "stabilised pass, one division a pair": (
+            FORMS["stabilised, + one division a pair"][1][1:],
             lambda x, n, p, idx: fluid.stabilised_sums(
                 static, params, x, n, p, idx, pt.tag
             ),
