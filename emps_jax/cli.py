@@ -78,7 +78,8 @@ def _run(args) -> int:
         f"{sim.n_frames - sim.frame_index} frames of {sim.save_every} steps, {cfg.numerics.dtype}, "
         f"{jax.default_backend()}" + (f", {args.slabs} slabs" if args.slabs > 1 else "")
     )
-    for note in scene.tank_notes(cfg, sim.particles) + bridge.section_notes(cfg):
+    notes = scene.tank_notes(cfg, sim.particles) + bridge.section_notes(cfg)
+    for note in notes + scene.precision_notes(cfg, sim.particles):
         print(f"emps: {note}")
     try:
         stats = sim.run(

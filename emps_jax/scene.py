@@ -217,6 +217,31 @@ def build(cfg: Config, extra_bodies=(), extra_masses=()) -> SceneParticles:
     )
 
 
+def precision_notes(cfg: Config, sp: SceneParticles) -> list[str]:
+    """One line for a float32 run with rigid bodies that keeps its positions
+    in float32: how coarse a float32 coordinate is near the bodies, in l0.
+    That rounding is fixed in metres, so it grows against l0 as l0 falls; on
+    the bridge section and a box deck at l0 = 3 mm (4e-5 l0 at the deck)
+    float32 read the filtered horizontal force 15-37 % above float64, and
+    float32 with ``numerics.positions = "float64"`` did not (docs/loads.md,
+    what float32 changes)."""
+    nu = cfg.numerics
+    bodies = sp.tag == Tag.RIGID
+    if nu.dtype != "float32" or nu.positions or not bodies.any():
+        return []
+    far = float(np.abs(sp.x[bodies]).max())
+    ulp = float(np.spacing(np.float32(far)))
+    return [
+        f"float32 positions: near the bodies (coordinates up to {far:.3g} m) a "
+        f"position is a multiple of {ulp:.2g} m = {ulp / nu.l0:.1g} l0, a "
+        "rounding that grows against l0 as l0 falls (at 4e-5 l0, l0 = 3 mm, "
+        "float32 read a held deck's filtered horizontal force 15-37 % above "
+        "float64; docs/loads.md). For body loads that compare across l0 or "
+        'with float64, set numerics.positions = "float64" (1.10x the float32 '
+        "step on a 2-core CPU)"
+    ]
+
+
 def tank_notes(cfg: Config, sp: SceneParticles) -> list[str]:
     """One line for each side of ``scene.tank`` that the lattice moved: the
     tank is built a whole number of l0 long on each axis, so a side of

@@ -130,3 +130,28 @@ def test_the_tank_is_built_whole_l0_long_and_a_moved_side_is_named():
         {"scene": {"tank": [1.6125, 0.6], "fluid": [block]}, "numerics": {"l0": l0}}
     )
     assert tank_notes(exact, build(exact)) == []
+
+
+def test_a_float32_run_with_bodies_is_told_how_coarse_its_positions_are():
+    """The body lies below 0.25 m, where float32 coordinates are multiples of
+    2^-26 m = 1.5e-8 m; runs that do not round there, or have no body, get
+    no note."""
+    from emps_jax.scene import precision_notes
+
+    def case(dtype, positions="", bodies=True):
+        body = {"min": [0.15, 0.1], "max": [0.2, 0.14], "density": 700.0}
+        scene = {"tank": [0.4, 0.3], "fluid": [{"min": [0, 0], "max": [0.1, 0.1]}]}
+        numerics = {"l0": 0.01, "dtype": dtype, "positions": positions}
+        cfg = config.from_dict(
+            {
+                "scene": scene | {"bodies": [body] if bodies else []},
+                "numerics": numerics,
+            }
+        )
+        return precision_notes(cfg, build(cfg))
+
+    (note,) = case("float32")
+    assert "a multiple of 1.5e-08 m = 1e-06 l0" in note
+    assert 'numerics.positions = "float64"' in note
+    assert case("float32", "float64") == case("float64") == []
+    assert case("float32", bodies=False) == []
