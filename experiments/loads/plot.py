@@ -533,8 +533,9 @@ def scatter(name: str = "bridge_scatter", caption: str = SCATTER_CAPTION) -> Non
         "fluid pressure minus W; failure time of F_d = 0.5 W bearings in s.",
         "",
         "| scheme | dtype | l0 mm | jitter l0 | members | estimate | low-pass | "
-        "peak F_v | impulse over F_d, W ms | longest over F_d, ms | fails at, s | held |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "peak F_v | peak abs(F_h) | impulse over F_d, W ms | longest over F_d, ms "
+        "| fails at, s | held |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
 
     def spread(values):
@@ -568,6 +569,7 @@ def scatter(name: str = "bridge_scatter", caption: str = SCATTER_CAPTION) -> Non
                     f"| {scheme} | {dtype} | {l0:g} | {jitter:g} | {len(rs)} | "
                     f"{estimate} | {key} | "
                     f"{spread([x['peak_uplift'] for x in s])} | "
+                    f"{spread([x['peak_horizontal'] for x in s])} | "
                     f"{spread([x['impulse_over_W_ms'] for x in s])} | "
                     f"{spread([x['longest_over_ms'] for x in s])} | "
                     f"{spread(fails)} | {len(s) - len(fails)} |"
@@ -592,7 +594,7 @@ def scatter(name: str = "bridge_scatter", caption: str = SCATTER_CAPTION) -> Non
                 f"| {scheme} | {dtype} | {l0:g} | {len(rs)} | {estimate} | "
                 f"{counts} | {gap} | {pair} of {len(rs)} | {same} of {len(rs)} |"
             )
-    lines += verdicts + changes(groups)
+    lines += verdicts + changes(groups) + calibration(groups)
     (OUT / f"{name}.md").write_text("\n".join(lines) + "\n")
 
 
@@ -743,6 +745,62 @@ PRECISION_PAIRS = tuple(
 )
 
 
+# The measures of the change tables: (column, low-pass, member key)
+CHANGE_MEASURES = (
+    ("raw peak, W", "0ms", "peak_uplift"),
+    ("2 ms peak, W", "2ms", "peak_uplift"),
+    ("raw impulse, W ms", "0ms", "impulse_over_W_ms"),
+    ("2 ms peak abs(F_h), W", "2ms", "peak_horizontal"),
+    ("10 ms peak abs(F_h), W", "10ms", "peak_horizontal"),
+)
+
+
+def difference(first: list, second: list, estimate: str, low_pass: str, q: str):
+    """(mean of first, mean of second, standard error of their difference)
+    of one measure over two groups of members."""
+    a, b = ([r[estimate][low_pass][q] for r in rs] for rs in (first, second))
+    return (
+        float(np.mean(a)),
+        float(np.mean(b)),
+        float(np.hypot(*map(standard_error, (a, b)))),
+    )
+
+
+def calibration(groups: dict) -> list[str]:
+    """Lines that sum up every second ensemble (``repeated``) against its
+    first over the measures of the change table: how the |difference| / SE
+    of two ensembles of one case falls, beside what Student's t gives for
+    independent members with normal means (n1 + n2 - 2 degrees of freedom)."""
+    from scipy import stats
+
+    z, dof, cases = [], [], []
+    for (scheme, dtype, l0, jitter), second in sorted(groups.items(), reverse=True):
+        first = groups.get(("paper", dtype, l0, jitter))
+        if "second ensemble" not in scheme or first is None:
+            continue
+        cases.append(f"{l0:g}")
+        for estimate in ("momentum", "surface"):
+            for _, low_pass, q in CHANGE_MEASURES:
+                m1, m2, se = difference(first, second, estimate, low_pass, q)
+                z.append(abs(m2 - m1) / se)
+                dof.append(len(first) + len(second) - 2)
+    if not z:
+        return []
+    z, dof = np.array(z), np.array(dof)
+    expect = {k: float(np.sum(2 * stats.t.sf(k, dof))) for k in (2, 3)}
+    return [
+        "",
+        f"The second ensembles against the first, at l0 = {', '.join(cases)} mm: "
+        f"{len(z)} differences (two estimates, the five measures above), "
+        f"|difference| / SE median {np.median(z):.1f}, largest {z.max():.1f}; "
+        f"{int(np.sum(z > 2))} above 2 SE and {int(np.sum(z > 3))} above 3. For "
+        "independent members with normal means (Student's t, "
+        f"{'-'.join(sorted({str(d) for d in dof}))} degrees of freedom) about "
+        f"{expect[2]:.1f} would be above 2 and {expect[3]:.1f} above 3; the "
+        "measures of one member are not independent of each other.",
+    ]
+
+
 def changes(groups: dict) -> list[str]:
     """Table lines: how the members' mean moves from one l0 to the next finer
     (in each precision) and from float64 to float32 at each l0, for the
@@ -759,27 +817,15 @@ def changes(groups: dict) -> list[str]:
         if scheme.startswith("paper, ")
     }
     sizes = sorted({l0 for _, l0 in paper}, reverse=True)
-    quantities = (
-        ("raw peak, W", "0ms", "peak_uplift"),
-        ("2 ms peak, W", "2ms", "peak_uplift"),
-        ("raw impulse, W ms", "0ms", "impulse_over_W_ms"),
-        ("2 ms peak abs(F_h), W", "2ms", "peak_horizontal"),
-        ("10 ms peak abs(F_h), W", "10ms", "peak_horizontal"),
-    )
-
+    quantities = CHANGE_MEASURES
     runs = paper | variants
-
-    def mean_se(key, estimate, low_pass, q):
-        v = [r[estimate][low_pass][q] for r in runs[key]]
-        return float(np.mean(v)), standard_error(v)
 
     def change(a, b, estimate, low_pass, q):
         if a not in runs or b not in runs:
             return "-"
-        (m1, s1), (m2, s2) = (mean_se(k, estimate, low_pass, q) for k in (a, b))
+        m1, m2, se = difference(runs[a], runs[b], estimate, low_pass, q)
         return (
-            f"{m2 - m1:+.2f}, {100 * (m2 / m1 - 1):+.0f} % "
-            f"({abs(m2 - m1) / np.hypot(s1, s2):.1f} SE)"
+            f"{m2 - m1:+.2f}, {100 * (m2 / m1 - 1):+.0f} % ({abs(m2 - m1) / se:.1f} SE)"
         )
 
     steps = (
