@@ -134,14 +134,15 @@ def test_the_tank_is_built_whole_l0_long_and_a_moved_side_is_named():
 
 def test_a_float32_run_with_bodies_is_told_how_coarse_its_positions_are():
     """The body lies below 0.25 m, where float32 coordinates are multiples of
-    2^-26 m = 1.5e-8 m; runs that do not round there, or have no body, get
-    no note."""
-    from emps_jax.scene import precision_notes
+    2^-26 m = 1.5e-8 m: 1.5e-5 l0 at l0 = 1 mm, over the note's threshold,
+    1.5e-6 l0 at 1 cm, under it; runs that do not round there, or have no
+    body, get no note."""
+    from emps_jax.scene import COARSE_POSITIONS, precision_notes
 
-    def case(dtype, positions="", bodies=True):
+    def case(dtype, positions="", bodies=True, l0=0.001):
         body = {"min": [0.15, 0.1], "max": [0.2, 0.14], "density": 700.0}
-        scene = {"tank": [0.4, 0.3], "fluid": [{"min": [0, 0], "max": [0.1, 0.1]}]}
-        numerics = {"l0": 0.01, "dtype": dtype, "positions": positions}
+        scene = {"tank": [0.25, 0.2], "fluid": [{"min": [0, 0], "max": [0.05, 0.05]}]}
+        numerics = {"l0": l0, "dtype": dtype, "positions": positions}
         cfg = config.from_dict(
             {
                 "scene": scene | {"bodies": [body] if bodies else []},
@@ -150,8 +151,10 @@ def test_a_float32_run_with_bodies_is_told_how_coarse_its_positions_are():
         )
         return precision_notes(cfg, build(cfg))
 
+    assert 2.0**-26 / 0.001 > COARSE_POSITIONS > 2.0**-26 / 0.01
     (note,) = case("float32")
-    assert "a multiple of 1.5e-08 m = 1e-06 l0" in note
+    assert "a multiple of 1.5e-08 m = 1e-05 l0" in note
     assert 'numerics.positions = "float64"' in note
+    assert case("float32", l0=0.01) == []
     assert case("float32", "float64") == case("float64") == []
     assert case("float32", bodies=False) == []
