@@ -21,6 +21,7 @@ matplotlib.use("Agg")
 import lobovsky as lobovsky_case  # noqa: E402  (this folder's lobovsky.py)
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from scipy import stats  # noqa: E402
 from store import LOADED, scheme_label, span  # noqa: E402  (this folder's store.py)
 
 from emps_jax import analysis  # noqa: E402
@@ -771,8 +772,6 @@ def calibration(groups: dict) -> list[str]:
     first over the measures of the change table: how the |difference| / SE
     of two ensembles of one case falls, beside what Student's t gives for
     independent members with normal means (n1 + n2 - 2 degrees of freedom)."""
-    from scipy import stats
-
     z, dof, cases = [], [], []
     for (scheme, dtype, l0, jitter), second in sorted(groups.items(), reverse=True):
         first = groups.get(("paper", dtype, l0, jitter))
