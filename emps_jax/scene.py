@@ -219,8 +219,8 @@ def build(cfg: Config, extra_bodies=(), extra_masses=()) -> SceneParticles:
 
 # float32's spacing near the bodies, in l0, from which a run is told
 # (``precision_notes``): the bridge section's l0 = 8-3 mm span 1.5e-5 to
-# 4e-5 l0 at the deck, and float32 read its horizontal force beyond chance
-# at 4e-5 only; a tenth of that is left unsaid
+# 4e-5 l0 at the deck, and float32 read a box deck's horizontal force
+# beyond chance at 4e-5 only; a tenth of that is left unsaid
 COARSE_POSITIONS = 1e-5
 
 
@@ -228,10 +228,11 @@ def precision_notes(cfg: Config, sp: SceneParticles) -> list[str]:
     """One line for a float32 run with rigid bodies that keeps its positions
     in float32, where a float32 coordinate near the bodies is coarser than
     ``COARSE_POSITIONS`` l0: how coarse. That rounding is fixed in metres, so
-    it grows against l0 as l0 falls; on the bridge section and a box deck at
-    l0 = 3 mm (4e-5 l0 at the deck) float32 read the filtered horizontal
-    force 15-37 % above float64, and float32 with ``numerics.positions =
-    "float64"`` did not (docs/loads.md, what float32 changes)."""
+    it grows against l0 as l0 falls; on a box deck in the bridge section's
+    bore at l0 = 3 mm (4e-5 l0 at the deck) float32 read the filtered
+    horizontal force 26-34 % above float64, and float32 with
+    ``numerics.positions = "float64"`` did not (docs/loads.md, what float32
+    changes)."""
     nu = cfg.numerics
     bodies = sp.tag == Tag.RIGID
     if nu.dtype != "float32" or nu.positions or not bodies.any():
@@ -244,8 +245,8 @@ def precision_notes(cfg: Config, sp: SceneParticles) -> list[str]:
         f"float32 positions: near the bodies (coordinates up to {far:.3g} m) a "
         f"position is a multiple of {ulp:.2g} m = {ulp / nu.l0:.1g} l0, a "
         "rounding that grows against l0 as l0 falls (at 4e-5 l0, l0 = 3 mm, "
-        "float32 read a held deck's filtered horizontal force 15-37 % above "
-        "float64; docs/loads.md). For body loads that compare across l0 or "
+        "float32 read a held box deck's filtered horizontal force 26-34 % "
+        "above float64; docs/loads.md). For body loads that compare across l0 or "
         'with float64, set numerics.positions = "float64" (1.10x the float32 '
         "step on a 2-core CPU)"
     ]
