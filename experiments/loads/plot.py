@@ -772,12 +772,12 @@ def calibration(groups: dict) -> list[str]:
     first over the measures of the change table: how the |difference| / SE
     of two ensembles of one case falls, beside what Student's t gives for
     independent members with normal means (n1 + n2 - 2 degrees of freedom)."""
-    z, dof, cases = [], [], []
+    z, dof, cases = [], [], {}
     for (scheme, dtype, l0, jitter), second in sorted(groups.items(), reverse=True):
         first = groups.get(("paper", dtype, l0, jitter))
         if "second ensemble" not in scheme or first is None:
             continue
-        cases.append(f"{l0:g}")
+        cases.setdefault(dtype, []).append(f"{l0:g}")
         for estimate in ("momentum", "surface"):
             for _, low_pass, q in CHANGE_MEASURES:
                 m1, m2, se = difference(first, second, estimate, low_pass, q)
@@ -789,7 +789,9 @@ def calibration(groups: dict) -> list[str]:
     expect = {k: float(np.sum(2 * stats.t.sf(k, dof))) for k in (2, 3)}
     return [
         "",
-        f"The second ensembles against the first, at l0 = {', '.join(cases)} mm: "
+        "The second ensembles against the first, "
+        + " and ".join(f"{d} at l0 = {', '.join(ls)} mm" for d, ls in cases.items())
+        + ": "
         f"{len(z)} differences (two estimates, the five measures above), "
         f"|difference| / SE median {np.median(z):.1f}, largest {z.max():.1f}; "
         f"{int(np.sum(z > 2))} above 2 SE and {int(np.sum(z > 3))} above 3. For "
@@ -845,6 +847,13 @@ def changes(groups: dict) -> list[str]:
         + [
             (label, a, b)
             for label, a, b in SAME_LAYERS + PRECISION_PAIRS
+            if a in runs and b in runs
+        ]
+        + [  # float32 against float64 within the second ensembles too
+            (f"{l0:g} mm, float32 against float64, {scheme[7:]}", a, b)
+            for scheme in sorted({k[0] for k in variants if "second ensemble" in k[0]})
+            for l0 in sizes
+            for a, b in [((scheme, "float64", l0), (scheme, "float32", l0))]
             if a in runs and b in runs
         ]
     )
