@@ -220,7 +220,7 @@ def build(cfg: Config, extra_bodies=(), extra_masses=()) -> SceneParticles:
 # float32's spacing near the bodies, in l0, from which a run is told
 # (``precision_notes``): the bridge section's l0 = 8-3 mm span 1.5e-5 to
 # 4e-5 l0 at the deck, and float32 read a box deck's horizontal force
-# beyond chance at 4e-5 only; a tenth of that is left unsaid
+# beyond chance at 4e-5 only; below a quarter of that a run is not told
 COARSE_POSITIONS = 1e-5
 
 
