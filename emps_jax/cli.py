@@ -78,8 +78,12 @@ def _run(args) -> int:
         f"{sim.n_frames - sim.frame_index} frames of {sim.save_every} steps, {cfg.numerics.dtype}, "
         f"{jax.default_backend()}" + (f", {args.slabs} slabs" if args.slabs > 1 else "")
     )
-    notes = scene.tank_notes(cfg, sim.particles) + bridge.section_notes(cfg)
-    for note in notes + scene.precision_notes(cfg, sim.particles):
+    notes = (
+        scene.tank_notes(cfg, sim.particles)
+        + bridge.section_notes(cfg)
+        + scene.precision_notes(cfg, sim.particles)
+    )
+    for note in notes:
         print(f"emps: {note}")
     try:
         stats = sim.run(

@@ -393,7 +393,7 @@ class Simulation:
 
     def restore(self, frame: io.Frame) -> None:
         """Continue from a saved frame (``io.Frame``, no leading axis)."""
-        s, dtype = self.state, self.state.particles.p.dtype
+        s = self.state
         pt = s.particles.replace(
             **{
                 k: jnp.asarray(getattr(frame, k), getattr(s.particles, k).dtype)
@@ -405,7 +405,7 @@ class Simulation:
         # without it) recovered at the next run from n and (9)
         restored = pt.diffused is not None and frame.diffused is None
         if pt.diffused is not None and frame.diffused is not None:
-            pt = pt.replace(diffused=jnp.asarray(frame.diffused, dtype))
+            pt = pt.replace(diffused=jnp.asarray(frame.diffused, pt.diffused.dtype))
         f = s.bodies.x.dtype
         bodies = dataclasses.replace(
             s.bodies,

@@ -599,6 +599,10 @@ def scatter(name: str = "bridge_scatter", caption: str = SCATTER_CAPTION) -> Non
     (OUT / f"{name}.md").write_text("\n".join(lines) + "\n")
 
 
+# the tag of ``repeated``'s members, which ``calibration`` and ``changes`` look for
+SECOND_ENSEMBLE = "second ensemble"
+
+
 def repeated(path: Path) -> list[dict]:
     """The members of a second ensemble of a case (``box_deck.py --file
     box_deck_repeat --first-seed 9``), tagged "second ensemble, seeds a-b" so
@@ -608,7 +612,7 @@ def repeated(path: Path) -> list[dict]:
         return []
     runs = [r for r in json.loads(path.read_text()).values() if "failed" not in r]
     seeds = [r["seed"] for r in runs]
-    tag = f"second ensemble, seeds {min(seeds)}-{max(seeds)}"
+    tag = f"{SECOND_ENSEMBLE}, seeds {min(seeds)}-{max(seeds)}"
     return [dict(r, tag=tag) for r in runs]
 
 
@@ -775,7 +779,7 @@ def calibration(groups: dict) -> list[str]:
     z, dof, cases = [], [], {}
     for (scheme, dtype, l0, jitter), second in sorted(groups.items(), reverse=True):
         first = groups.get(("paper", dtype, l0, jitter))
-        if "second ensemble" not in scheme or first is None:
+        if SECOND_ENSEMBLE not in scheme or first is None:
             continue
         cases.setdefault(dtype, []).append(f"{l0:g}")
         for estimate in ("momentum", "surface"):
@@ -818,7 +822,6 @@ def changes(groups: dict) -> list[str]:
         if scheme.startswith("paper, ")
     }
     sizes = sorted({l0 for _, l0 in paper}, reverse=True)
-    quantities = CHANGE_MEASURES
     runs = paper | variants
 
     def change(a, b, estimate, low_pass, q):
@@ -851,7 +854,7 @@ def changes(groups: dict) -> list[str]:
         ]
         + [  # float32 against float64 within the second ensembles too
             (f"{l0:g} mm, float32 against float64, {scheme[7:]}", a, b)
-            for scheme in sorted({k[0] for k in variants if "second ensemble" in k[0]})
+            for scheme in sorted({k[0] for k in variants if SECOND_ENSEMBLE in k[0]})
             for l0 in sizes
             for a, b in [((scheme, "float64", l0), (scheme, "float32", l0))]
             if a in runs and b in runs
@@ -864,12 +867,12 @@ def changes(groups: dict) -> list[str]:
         "to each variant: the difference, in % and in standard errors of the "
         "difference ('-': a run not made).",
         "",
-        "| change | estimate | " + " | ".join(q[0] for q in quantities) + " |",
-        "|---|---|" + "---|" * len(quantities),
+        "| change | estimate | " + " | ".join(q[0] for q in CHANGE_MEASURES) + " |",
+        "|---|---|" + "---|" * len(CHANGE_MEASURES),
     ]
     for label, a, b in steps:
         for estimate in ("momentum", "surface"):
-            cells = [change(a, b, estimate, lp, q) for _, lp, q in quantities]
+            cells = [change(a, b, estimate, lp, q) for _, lp, q in CHANGE_MEASURES]
             out.append(f"| {label} | {estimate} | " + " | ".join(cells) + " |")
     return out
 
