@@ -231,6 +231,7 @@ class Config:
 SCHEMES = ("paper", "stabilised")
 BEARING_LOADS = ("momentum", "surface")
 GRADIENTS = ("paper", "corrected")
+NEIGHBOUR_BUILDERS = ("auto", "strips", "jax-md")
 
 # keys that earlier versions wrote into run files and that no longer exist;
 # ``from_dict(..., stored=True)`` (reading a run file) passes over them
@@ -468,6 +469,13 @@ def from_stored(text: str, source, overrides=()) -> Config:
     return from_dict(data, name=data.pop("name", Path(source).stem), stored=True)
 
 
+def _one_of(key: str, value, allowed) -> None:
+    """Reject a ``value`` of ``key`` that is not one of ``allowed``."""
+    if value not in allowed:
+        names = ", ".join(repr(a) for a in allowed)
+        raise ConfigError(f"{key} must be one of {names}, got {value!r}")
+
+
 def _positive(where: str, value: float) -> None:
     if not value > 0:
         raise ConfigError(f"{where} must be positive, got {value}")
@@ -553,48 +561,29 @@ def validate(cfg: Config) -> None:
         "runaway_speed",
     ):
         _positive(f"numerics.{key}", getattr(nu, key))
-    if nu.dtype not in ("float32", "float64"):
-        raise ConfigError(
-            f"numerics.dtype must be float32 or float64, got {nu.dtype!r}"
-        )
-    if nu.round_positions not in ("", "float32"):
-        raise ConfigError(
-            'numerics.round_positions must be "" (off) or "float32", got '
-            f"{nu.round_positions!r}"
-        )
-    if nu.round_positions and nu.dtype != "float64":
-        raise ConfigError(
-            "numerics.round_positions = 'float32' is for float64 runs (a float32 "
-            f"run rounds its positions already), got numerics.dtype = {nu.dtype!r}"
-        )
-    if nu.positions not in ("", "float64"):
-        raise ConfigError(
-            f'numerics.positions must be "" (the run\'s dtype) or "float64", got '
-            f"{nu.positions!r}"
-        )
-    if nu.positions and nu.dtype != "float32":
-        raise ConfigError(
-            "numerics.positions = 'float64' is for float32 runs (a float64 run "
-            f"keeps them in float64 already), got numerics.dtype = {nu.dtype!r}"
-        )
-    if nu.neighbour_builder not in ("auto", "strips", "jax-md"):
-        raise ConfigError(
-            "numerics.neighbour_builder must be auto, strips or jax-md, "
-            f"got {nu.neighbour_builder!r}"
-        )
-    if nu.scheme not in SCHEMES:
-        raise ConfigError(
-            f"numerics.scheme must be one of {', '.join(SCHEMES)}, got {nu.scheme!r}"
-        )
-    if cfg.bridge.bearing_load not in BEARING_LOADS:
-        raise ConfigError(
-            f"bridge.bearing_load must be one of {', '.join(BEARING_LOADS)}, "
-            f"got {cfg.bridge.bearing_load!r}"
-        )
-    if nu.gradient not in GRADIENTS:
-        raise ConfigError(
-            f"numerics.gradient must be one of {', '.join(GRADIENTS)}, got {nu.gradient!r}"
-        )
+    choices = (
+        ("numerics.dtype", nu.dtype, ("float32", "float64")),
+        ("numerics.round_positions", nu.round_positions, ("", "float32")),
+        ("numerics.positions", nu.positions, ("", "float64")),
+        ("numerics.neighbour_builder", nu.neighbour_builder, NEIGHBOUR_BUILDERS),
+        ("numerics.scheme", nu.scheme, SCHEMES),
+        ("numerics.gradient", nu.gradient, GRADIENTS),
+        ("numerics.on_escape", nu.on_escape, ("drop", "stop")),
+        ("numerics.pressure_density", nu.pressure_density, ("rho0", "local")),
+        ("bridge.bearing_load", cfg.bridge.bearing_load, BEARING_LOADS),
+    )
+    for key, value, allowed in choices:
+        _one_of(key, value, allowed)
+    # each precision setting changes the other dtype only
+    for key, value, dtype, why in (
+        ("round_positions", nu.round_positions, "float64", "rounds them already"),
+        ("positions", nu.positions, "float32", "keeps them in float64 already"),
+    ):
+        if value and nu.dtype != dtype:
+            raise ConfigError(
+                f"numerics.{key} = {value!r} is for {dtype} runs (a {nu.dtype} run "
+                f"{why}), got numerics.dtype = {nu.dtype!r}: set numerics.{key} = ''"
+            )
     if nu.gradient == "corrected" and nu.scheme != "paper":
         raise ConfigError(
             "numerics.gradient = 'corrected' is built for numerics.scheme = 'paper' "
@@ -606,18 +595,10 @@ def validate(cfg: Config) -> None:
             raise ConfigError(
                 f"numerics.{key} must be >= 0 (0 switches it off), got {getattr(nu, key)}"
             )
-    if nu.on_escape not in ("drop", "stop"):
-        raise ConfigError(
-            f"numerics.on_escape must be drop or stop, got {nu.on_escape!r}"
-        )
     if not 0 <= nu.max_dropped < 1:
         raise ConfigError(
             f"numerics.max_dropped must lie in [0, 1) (a fraction of the fluid "
             f"particles), got {nu.max_dropped}"
-        )
-    if nu.pressure_density not in ("rho0", "local"):
-        raise ConfigError(
-            f"numerics.pressure_density must be rho0 or local, got {nu.pressure_density!r}"
         )
     for key in ("re_density", "re_gradient", "re_laplacian"):
         if getattr(nu, key) <= 1.0:

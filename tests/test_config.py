@@ -79,6 +79,43 @@ def test_bad_configuration_names_key_and_value(data, words):
         assert w in str(err.value)
 
 
+@pytest.mark.parametrize(
+    "section, key, allowed",
+    [
+        ("numerics", "dtype", ["'float32'", "'float64'"]),
+        ("numerics", "round_positions", ["''", "'float32'"]),
+        ("numerics", "positions", ["''", "'float64'"]),
+        ("numerics", "neighbour_builder", ["'auto'", "'strips'", "'jax-md'"]),
+        ("numerics", "scheme", ["'paper'", "'stabilised'"]),
+        ("numerics", "on_escape", ["'drop'", "'stop'"]),
+        ("numerics", "pressure_density", ["'rho0'", "'local'"]),
+    ],
+)
+def test_a_setting_outside_its_choices_is_named_with_the_choices(section, key, allowed):
+    with pytest.raises(ConfigError) as err:
+        config.from_dict(base(**{section: {key: "bogus"}}))
+    msg = str(err.value)
+    assert f"{section}.{key} must be one of" in msg and "got 'bogus'" in msg
+    for a in allowed:
+        assert a in msg
+
+
+@pytest.mark.parametrize(
+    "setting, dtype",
+    [("round_positions", "float32"), ("positions", "float64")],
+)
+def test_a_precision_setting_for_the_other_dtype_says_which_dtype_it_is_for(
+    setting, dtype
+):
+    value = "float32" if setting == "round_positions" else "float64"
+    with pytest.raises(ConfigError) as err:
+        config.from_dict(base(numerics={setting: value, "dtype": dtype}))
+    msg = str(err.value)
+    other = "float64" if dtype == "float32" else "float32"
+    assert f"numerics.{setting} = {value!r} is for {other} runs" in msg
+    assert f"numerics.dtype = {dtype!r}" in msg and f"numerics.{setting} = ''" in msg
+
+
 def test_unknown_case_and_bad_override():
     with pytest.raises(ConfigError, match="unknown case 'nope'"):
         config.load("nope")
