@@ -12,7 +12,8 @@ statistics can.
 
     python experiments/loads/bridge_scatter.py [--l0 8] [--members 6]
         [--jitter 1e-6] [--scheme paper] [--dtype float64]
-        [--set KEY=VALUE ... --tag NAME]   # a variant, e.g. bridge.flange_width=0.003
+        [--variant NAME]   # a named variant of variants.py, e.g. "two-layer slab"
+        [--set KEY=VALUE ... --tag NAME]   # an unnamed one, e.g. bridge.flange_width=0.003
 
 Appends to results/bridge_scatter.json; ``plot.py`` writes the table.
 """
@@ -23,6 +24,7 @@ import argparse
 from pathlib import Path
 
 import store
+import variants
 from bridge_convergence import one
 
 OUT = Path(__file__).parent / "results"
@@ -56,15 +58,32 @@ def member_arguments(ap: argparse.ArgumentParser, members: int) -> None:
     ap.add_argument("--fresh", action="store_true")
     ap.add_argument("--set", dest="sets", nargs="*", default=[], metavar="KEY=VALUE")
     ap.add_argument("--tag", default="", help="the variant's name (with --set)")
+    ap.add_argument(
+        "--variant",
+        default="",
+        metavar="NAME",
+        help="a variant of variants.py: its overrides at each l0, tagged NAME",
+    )
 
 
 def member_jobs(args) -> dict[str, dict]:
     """The members of ``member_arguments``' choice, keyed
     "l0|dtype|scheme|jitter|seed" (and "|tag" for a variant), seeds
-    first_seed.. (1 by default), ``members`` of them: ``member``'s arguments."""
+    first_seed.. (1 by default), ``members`` of them: ``member``'s arguments.
+    A ``--variant`` takes its overrides at each l0 from ``variants.py``."""
+    if args.variant and (args.sets or args.tag):
+        raise SystemExit(
+            f"--variant {args.variant!r} names its overrides and tag; "
+            "leave out --set and --tag, or give those two without --variant"
+        )
     if args.sets and not args.tag:
         raise SystemExit("--set needs a --tag naming the variant")
-    suffix = f"|{args.tag}" if args.tag else ""
+    tag = args.variant or args.tag
+    suffix = f"|{tag}" if tag else ""
+
+    def sets(l0):
+        return variants.overrides(tag, l0) if args.variant else tuple(args.sets)
+
     return {
         f"{l0:g}|{args.dtype}|{args.scheme}|{args.jitter:g}|{seed}{suffix}": {
             "l0_mm": l0,
@@ -72,8 +91,8 @@ def member_jobs(args) -> dict[str, dict]:
             "scheme": args.scheme,
             "jitter": args.jitter,
             "seed": seed,
-            "sets": tuple(args.sets),
-            "tag": args.tag,
+            "sets": sets(l0),
+            "tag": tag,
         }
         for l0 in args.l0
         for seed in range(args.first_seed, args.first_seed + args.members)

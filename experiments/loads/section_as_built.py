@@ -18,6 +18,7 @@ import argparse
 from pathlib import Path
 
 import numpy as np
+import variants
 
 from emps_jax import bridge, config
 from emps_jax.state import Tag
@@ -66,21 +67,6 @@ def as_built(l0_mm: float, sets: tuple = ()) -> dict:
     }
 
 
-# The variants of bridge_scatter.py's tagged rows (docs/loads.md, "The drop
-# at 3 mm"): (tag, l0 in mm, their overrides)
-VARIANTS = (
-    ("flanges as wide as the webs", 3, ("bridge.flange_width=0.003",)),
-    (
-        "one-layer slab, flanges as wide as the webs",
-        3,
-        ("bridge.flange_width=0.003", "bridge.slab_thickness=0.003"),
-    ),
-    ("two-layer slab", 4, ("bridge.slab_thickness=0.008",)),
-    ("two-layer slab", 6, ("bridge.slab_thickness=0.012",)),
-    ("two-layer slab", 8, ("bridge.slab_thickness=0.016",)),
-)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--l0", type=float, nargs="+", default=[8, 6, 4, 3])
@@ -101,8 +87,10 @@ def main() -> None:
         )
         + " |",
     ]
-    variants = [(f"{l0:g}, {tag}", as_built(l0, sets)) for tag, l0, sets in VARIANTS]
-    for label, r in [(f"{r['l0']:g}", r) for r in built] + variants:
+    varied = [
+        (f"{l0:g}, {tag}", as_built(l0, sets)) for tag, l0, sets in variants.sections()
+    ]
+    for label, r in [(f"{r['l0']:g}", r) for r in built] + varied:
         lines.append(
             f"| {label} | {r['deck particles']} | "
             + " | ".join(f"{r[k]:.4g}" for k in keys)
