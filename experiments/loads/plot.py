@@ -771,39 +771,88 @@ def difference(first: list, second: list, estimate: str, low_pass: str, q: str):
     )
 
 
-def calibration(groups: dict) -> list[str]:
-    """Lines that sum up every second ensemble (``repeated``) against its
-    first over the measures of the change table: how the |difference| / SE
-    of two ensembles of one case falls, beside what Student's t gives for
-    independent members with normal means (n1 + n2 - 2 degrees of freedom)."""
-    z, dof, cases = [], [], {}
-    for (scheme, dtype, l0, jitter), second in sorted(groups.items(), reverse=True):
-        first = groups.get(("paper", dtype, l0, jitter))
-        if SECOND_ENSEMBLE not in scheme or first is None:
-            continue
-        cases.setdefault(dtype, []).append(f"{l0:g}")
+def chance(pairs: list) -> dict | None:
+    """How the |difference| / SE of pairs of ensembles of one case falls
+    over the measures of the change table, beside Student's t for
+    independent members with normal means (n1 + n2 - 2 degrees of freedom).
+    pairs: (first members, second members). None without pairs."""
+    z, dof = [], []
+    for first, second in pairs:
         for estimate in ("momentum", "surface"):
             for _, low_pass, q in CHANGE_MEASURES:
                 m1, m2, se = difference(first, second, estimate, low_pass, q)
                 z.append(abs(m2 - m1) / se)
                 dof.append(len(first) + len(second) - 2)
     if not z:
-        return []
+        return None
     z, dof = np.array(z), np.array(dof)
-    expect = {k: float(np.sum(2 * stats.t.sf(k, dof))) for k in (2, 3)}
+    return {
+        "count": len(z),
+        "median": float(np.median(z)),
+        "largest": float(z.max()),
+        "above": {k: int(np.sum(z > k)) for k in (2, 3)},
+        "expected": {k: float(np.sum(2 * stats.t.sf(k, dof))) for k in (2, 3)},
+        "dof": "-".join(sorted({str(d) for d in dof})),
+    }
+
+
+def chance_line(what: str, cases: dict, c: dict) -> list[str]:
+    """The line under a members' table that sums up ``chance``'s ``c`` for
+    ``what`` (which pairs), at the l0s of ``cases`` (dtype -> l0 labels)."""
     return [
         "",
-        "The second ensembles against the first, "
+        f"{what}, "
         + " and ".join(f"{d} at l0 = {', '.join(ls)} mm" for d, ls in cases.items())
         + ": "
-        f"{len(z)} differences (two estimates, the five measures above), "
-        f"|difference| / SE median {np.median(z):.1f}, largest {z.max():.1f}; "
-        f"{int(np.sum(z > 2))} above 2 SE and {int(np.sum(z > 3))} above 3. For "
+        f"{c['count']} differences (two estimates, the five measures above), "
+        f"|difference| / SE median {c['median']:.1f}, largest {c['largest']:.1f}; "
+        f"{c['above'][2]} above 2 SE and {c['above'][3]} above 3. For "
         "independent members with normal means (Student's t, "
-        f"{'-'.join(sorted({str(d) for d in dof}))} degrees of freedom) about "
-        f"{expect[2]:.1f} would be above 2 and {expect[3]:.1f} above 3; the "
-        "measures of one member are not independent of each other.",
+        f"{c['dof']} degrees of freedom) about "
+        f"{c['expected'][2]:.1f} would be above 2 and {c['expected'][3]:.1f} above "
+        "3; the measures of one member are not independent of each other.",
     ]
+
+
+def calibration(groups: dict) -> list[str]:
+    """Lines that sum up every second ensemble (``repeated``) against its
+    first (``chance``), and the first half of the seeds of every
+    eight-member ensemble against its second half (``halves``)."""
+    pairs, cases = [], {}
+    for (scheme, dtype, l0, jitter), second in sorted(groups.items(), reverse=True):
+        first = groups.get(("paper", dtype, l0, jitter))
+        if SECOND_ENSEMBLE not in scheme or first is None:
+            continue
+        cases.setdefault(dtype, []).append(f"{l0:g}")
+        pairs.append((first, second))
+    out = []
+    if c := chance(pairs):
+        out = chance_line("The second ensembles against the first", cases, c)
+    return out + halves(groups)
+
+
+# the ensembles that ``halves`` splits: the case and float64 positions
+HALVED = ("paper", MIXED)
+
+
+def halves(groups: dict, members: int = 8) -> list[str]:
+    """The line that sets seeds 1-4 of every ``members``-member ensemble
+    of ``HALVED`` against seeds 5-8 (``chance``): two ensembles of one
+    case from members already run, on any deck."""
+    pairs, cases, half = [], {}, members // 2
+    for (scheme, dtype, l0, _), rs in sorted(groups.items(), reverse=True):
+        seeds = sorted(r["seed"] for r in rs)
+        if scheme not in HALVED or seeds != list(range(1, members + 1)):
+            continue
+        label = dtype if scheme == "paper" else f"{dtype} with {scheme[7:]}"
+        cases.setdefault(label, []).append(f"{l0:g}")
+        first = [r for r in rs if r["seed"] <= half]
+        pairs.append((first, [r for r in rs if r["seed"] > half]))
+    c = chance(pairs)
+    if c is None:
+        return []
+    what = f"Seeds 1-{half} against {half + 1}-{members} of each {members}-member"
+    return chance_line(f"{what} ensemble", cases, c)
 
 
 def changes(groups: dict) -> list[str]:
