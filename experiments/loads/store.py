@@ -5,11 +5,15 @@ mean (min-max) cell."""
 
 from __future__ import annotations
 
+import functools
 import json
+import subprocess
 import time
 from collections.abc import Callable
 from pathlib import Path
 
+import jax
+import jaxlib
 import numpy as np
 
 from emps_jax import config
@@ -32,6 +36,27 @@ def scheme_label(run: dict) -> str:
     return run["scheme"] + (f", {run['tag']}" if run.get("tag") else "")
 
 
+@functools.cache
+def built_with() -> dict:
+    """What a run was made with: the jax and jaxlib versions and the
+    repository's commit ("+changes" where the package's files differ from
+    it; None outside a git checkout). Stored with every run, so that a
+    member that no longer reproduces to the bit can be traced to a
+    version."""
+    root = Path(__file__).resolve().parents[2]
+
+    def git(*args):
+        out = subprocess.run(
+            ["git", "-C", str(root), *args], capture_output=True, text=True
+        )
+        return out.stdout.strip() if out.returncode == 0 else None
+
+    commit = git("rev-parse", "--short", "HEAD")
+    if commit and git("status", "--porcelain", "--", "emps_jax"):
+        commit += "+changes"
+    return {"jax": jax.__version__, "jaxlib": jaxlib.__version__, "commit": commit}
+
+
 def run_all(
     path: Path,
     jobs: dict[str, dict],
@@ -41,8 +66,9 @@ def run_all(
 ) -> dict:
     """run(**jobs[key]) for every key not yet in ``path`` (all with
     ``fresh``); a run that raises is stored as its arguments and the error
-    (an unstable setting is a result too). Prints each run's scalars.
-    ``indent``: of the JSON written (None: one line)."""
+    (an unstable setting is a result too), each with ``built_with``.
+    Prints each run's scalars. ``indent``: of the JSON written (None: one
+    line)."""
     path.parent.mkdir(exist_ok=True)
     if fresh or not path.exists():
         path.write_text("{}")
@@ -51,9 +77,10 @@ def run_all(
         if key in done:
             continue
         try:
-            done[key] = run(**kwargs)
+            done[key] = run(**kwargs) | {"built_with": built_with()}
         except Exception as exc:
-            done[key] = kwargs | {"failed": f"{type(exc).__name__}: {exc}"[:400]}
+            failed = {"failed": f"{type(exc).__name__}: {exc}"[:400]}
+            done[key] = kwargs | failed | {"built_with": built_with()}
         # what another process running beside this one wrote is kept
         latest = json.loads(path.read_text()) if path.exists() else {}
         done = latest | {k: v for k, v in done.items() if k not in latest or k == key}
