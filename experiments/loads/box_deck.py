@@ -67,13 +67,7 @@ def member(l0_mm, dtype, scheme, jitter, seed, sets=(), tag="") -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    member_arguments(ap, members=8)
-    ap.add_argument(
-        "--file",
-        default="box_deck",
-        help="results/FILE.json; box_deck_repeat: a second ensemble of a case "
-        "(--first-seed 9), which plot.py sets beside the first",
-    )
+    member_arguments(ap, members=8, file="box_deck")
     ap.set_defaults(l0=[8, 6, 4, 3], dtype="float32")
     args = ap.parse_args()
     store.run_all(OUT / f"{args.file}.json", member_jobs(args), member, args.fresh)

@@ -14,8 +14,10 @@ statistics can.
         [--jitter 1e-6] [--scheme paper] [--dtype float64]
         [--variant NAME]   # a named variant of variants.py, e.g. "two-layer slab"
         [--set KEY=VALUE ... --tag NAME]   # an unnamed one, e.g. bridge.flange_width=0.003
+        [--file bridge_scatter_repeat --first-seed 9]   # a second ensemble
 
-Appends to results/bridge_scatter.json; ``plot.py`` writes the table.
+Appends to results/bridge_scatter.json (or FILE.json); ``plot.py`` writes
+the table.
 """
 
 from __future__ import annotations
@@ -45,8 +47,11 @@ def member(l0_mm, dtype, scheme, jitter, seed, sets=(), tag="") -> dict:
     return scalars | {"jitter": jitter, "seed": seed, "tag": tag}
 
 
-def member_arguments(ap: argparse.ArgumentParser, members: int) -> None:
-    """The options that pick the members: l0s, how many, jitter, scheme, dtype."""
+def member_arguments(
+    ap: argparse.ArgumentParser, members: int, file: str = "bridge_scatter"
+) -> None:
+    """The options that pick the members: l0s, how many, jitter, scheme,
+    dtype, variant, and the results file (``file`` by default)."""
     ap.add_argument("--l0", type=float, nargs="+", default=[8])
     ap.add_argument("--members", type=int, default=members)
     ap.add_argument(
@@ -63,6 +68,12 @@ def member_arguments(ap: argparse.ArgumentParser, members: int) -> None:
         default="",
         metavar="NAME",
         help="a variant of variants.py: its overrides at each l0, tagged NAME",
+    )
+    ap.add_argument(
+        "--file",
+        default=file,
+        help=f"results/FILE.json; {file}_repeat: a second ensemble of a case "
+        "(--first-seed 9), which plot.py sets beside the first",
     )
 
 
@@ -103,7 +114,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     member_arguments(ap, members=6)
     args = ap.parse_args()
-    store.run_all(OUT / "bridge_scatter.json", member_jobs(args), member, args.fresh)
+    store.run_all(OUT / f"{args.file}.json", member_jobs(args), member, args.fresh)
 
 
 if __name__ == "__main__":
