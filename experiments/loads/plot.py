@@ -604,10 +604,11 @@ SECOND_ENSEMBLE = "second ensemble"
 
 
 def repeated(path: Path) -> list[dict]:
-    """The members of a second ensemble of a case (``box_deck.py --file
-    box_deck_repeat --first-seed 9``), tagged "second ensemble, seeds a-b" so
-    that ``changes`` sets them against the first: what two ensembles of one
-    case differ by, in their own standard errors."""
+    """The members of a second ensemble of a case (``box_deck.py`` or
+    ``bridge_scatter.py`` with ``--file NAME_repeat --first-seed 9``), tagged
+    "second ensemble, seeds a-b" so that ``changes`` and ``calibration`` set
+    them against the first: what two ensembles of one case differ by, in
+    their own standard errors."""
     if not path.exists():
         return []
     runs = [r for r in json.loads(path.read_text()).values() if "failed" not in r]
