@@ -336,7 +336,7 @@ def stabilised_sums(static: Static, params: Params, x_star, n, p, idx, tag) -> d
     if static.shifting:
         init |= {"grad_c": vector, "div_r": zeros}
     fields = {"n": n, "p": p}
-    sums = kernels.field_sum(terms, x_star, fields, tag, idx, rows, init, static.l0)
+    sums = kernels.column_sum(terms, x_star, fields, tag, idx, rows, init, static.l0)
     sums = {k: kernels.pad_rows(a, n_all) for k, a in sums.items()}
     fluid = tag == Tag.FLUID
     out = {

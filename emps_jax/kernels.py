@@ -249,16 +249,65 @@ def field_sum(term, x, fields, tag, idx, rows: int, init, safe_r: float):
     returns a pytree shaped like ``init`` whose (rows, d) leaves are
     ``Vector``s of pairs. The pairs' arithmetic is in init's dtype.
     """
+    return _neighbour_sums(term, x, fields, tag, idx, rows, init, safe_r, _by_row)
+
+
+def column_sum(term, x, fields, tag, idx, rows: int, init, safe_r: float):
+    """``field_sum`` taken one column of the list at a time: a ``lax.scan``
+    over idx's K columns adds each row's k-th neighbour's terms to the
+    sums, ``term`` seeing pairs (and f_j) shaped (rows, 1).
+
+    Where ``field_sum``'s one loop runs row by row, scalar (its sum over a
+    row's neighbours is a float sum LLVM may not reorder, so it is not
+    vectorised), this form's loops run over the rows, which LLVM
+    vectorises; it pays for that by storing each column's shared values
+    and reading and writing the sums once per column. It is the faster form
+    where a pair carries much arithmetic: the stabilised pass
+    (``fluid.stabilised_sums``) at 2D 90 k float32 took 7.0 against 11.4 ms
+    alone, timed in turns; the paper's passes, with less arithmetic a pair,
+    made the paper step 4-10 % slower in this form
+    (``experiments/bench/stabilised_forms.py``). The sums agree with
+    ``field_sum``'s to round-off, not to the bit."""
+    return _neighbour_sums(term, x, fields, tag, idx, rows, init, safe_r, _by_column)
+
+
+def _neighbour_sums(term, x, fields, tag, idx, rows, init, safe_r, sums_of):
+    """What ``field_sum`` and ``column_sum`` share: the pairs' terms of the
+    list's rows (``sums_of(terms_of, idx, acc)`` adds them to acc, where
+    ``terms_of(idx_part)`` evaluates ``term`` on the pairs of a part of the
+    list's rows, (rows, k)), then the (rows, d) sums stacked."""
     fields, acc = _split(fields), _split(init)
-    pairs = pairs_of(x, idx[:rows], tag, safe_r, jax.tree.leaves(init)[0].dtype)
+    dtype = jax.tree.leaves(init)[0].dtype
     own = jax.tree.map(lambda a: a[:rows, None], fields)
-    nb = jax.tree.map(lambda a: a[pairs.j], fields)
-    leaves, tree = jax.tree.flatten(term(pairs, own, nb))
-    sums = jax.tree.unflatten(tree, sum_pairs(tuple(leaves)))
-    acc = jax.tree.map(jnp.add, acc, sums)
+
+    def terms_of(part):
+        pairs = pairs_of(x, part, tag, safe_r, dtype)
+        return term(pairs, own, jax.tree.map(lambda a: a[pairs.j], fields))
+
+    sums = sums_of(terms_of, idx[:rows], acc)
     return jax.tree.map(
-        lambda a, s: jnp.stack(s, axis=1) if a.ndim == 2 else s, init, acc
+        lambda a, s: jnp.stack(s, axis=1) if a.ndim == 2 else s, init, sums
     )
+
+
+def _by_row(terms_of, idx, acc):
+    """acc plus the sums of all the pairs of idx (rows, K): one variadic
+    reduction over the pairs (``sum_pairs``)."""
+    leaves, tree = jax.tree.flatten(terms_of(idx))
+    return jax.tree.map(
+        jnp.add, acc, jax.tree.unflatten(tree, sum_pairs(tuple(leaves)))
+    )
+
+
+def _by_column(terms_of, idx, acc):
+    """acc plus the sums of all the pairs of idx (rows, K), added one column
+    at a time, in column order."""
+
+    def add_column(acc, column):
+        terms = terms_of(column[:, None])
+        return jax.tree.map(lambda a, t: a + t[:, 0], acc, terms), None
+
+    return lax.scan(add_column, acc, idx.T)[0]
 
 
 def pushes(tag: Array) -> Array:

@@ -1,4 +1,5 @@
 import math
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -164,6 +165,58 @@ def test_fused_pass_has_the_derivatives_of_plain_sums(monkeypatch):
         np.testing.assert_allclose(b, a, rtol=0, atol=1e-12 * scale)
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_column_sum_equals_field_sum_with_its_derivatives(dim):
+    """The list taken a column at a time (``column_sum``, a scan over the
+    columns) sums the same pairs as the one fused pass (``field_sum``):
+    scalar and vector sums of own and neighbour fields, and their
+    reverse-mode derivatives, agree to round-off on a jittered lattice with
+    a wall layer, empty slots and list rows for the fluid only."""
+    l0, re = 1.0, 2.1
+    rng = np.random.default_rng(5)
+    x = lattice(dim, 5, l0) + rng.uniform(-0.2, 0.2, (5**dim, dim))
+    fluid = len(x)
+    wall = x[x[:, -1] < 0.5 * l0] - np.eye(dim)[-1] * l0
+    x = np.concatenate([x, wall])
+    tag = jnp.asarray([Tag.FLUID] * fluid + [Tag.WALL] * len(wall), jnp.int8)
+    idx = brute_idx(x, 2.7 * l0)
+    assert bool(jnp.any(idx == len(x)))  # empty slots in some rows
+    u = jnp.asarray(rng.normal(size=(len(x), dim)))
+    p = jnp.asarray(rng.uniform(0, 5, len(x)))
+    w = jnp.asarray(rng.normal(size=(fluid, dim)))
+
+    def term(pairs, own, nb):
+        return {
+            "n": kernels.density_term(pairs, re),
+            "grad": kernels.gradient_term(pairs, own["p"] + nb["p"], re),
+            "lap": kernels.laplacian_term(
+                pairs, kernels.difference(nb["u"], own["u"]), re
+            ),
+        }
+
+    def loss(sum_of, xs, u, p):
+        init = {
+            "n": jnp.zeros(fluid),
+            "grad": jnp.zeros((fluid, dim)),
+            "lap": jnp.zeros((fluid, dim)),
+        }
+        s = sum_of(term, xs, {"u": u, "p": p}, tag, idx, fluid, init, l0)
+        return (
+            jnp.sum(s["n"] ** 2) + jnp.sum(w * s["grad"]) + jnp.sum(w * s["lap"] ** 2)
+        )
+
+    args = (jnp.asarray(x), u, p)
+    fused, by_column = (
+        partial(loss, f) for f in (kernels.field_sum, kernels.column_sum)
+    )
+    derivatives = (jax.grad(f, argnums=(0, 1, 2))(*args) for f in (fused, by_column))
+    pairs = [(fused(*args), by_column(*args)), *zip(*derivatives, strict=True)]
+    for a, b in pairs:
+        scale = float(jnp.max(jnp.abs(a)))
+        assert scale > 0.1
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12 * scale)
+
+
 def _stored_pair_arrays(fn, args, pairs: int) -> list[str]:
     """Float arrays with a value per pair (>= ``pairs`` elements) that the
     compiled ``fn`` stores between its loops: results of the instructions
@@ -228,9 +281,9 @@ def test_predictor_and_gradient_passes_store_nothing_per_pair():
 
 def test_stabilised_pass_stores_nothing_per_pair():
     """The stabilised scheme's one pass (gradient, density diffusion and
-    shifting sums, ``fluid.stabilised_sums``) compiles to one loop over the
-    pairs, as the paper's gradient pass does: its cost over the paper step
-    is the remedies' arithmetic, not values stored between loops."""
+    shifting sums, ``fluid.stabilised_sums``, taken a column of the list at
+    a time) stores no value per pair: each column's shared values are
+    (rows,), and the columns' terms are added to the sums, not kept."""
     from emps_jax import config, fluid
     from emps_jax.rollout import Simulation
 

@@ -1,7 +1,11 @@
 """Would cheaper arithmetic for the stabilised remedies meet the 1.3x target?
-The stabilised step as it is, and with two rewrites of its arithmetic, beside
-the paper step, in turns in one process (``schemes.py``'s case and timing):
+The stabilised step as it is, with its pass taken row by row as before, and
+with two rewrites of its arithmetic, beside the paper step, in turns in one
+process (``schemes.py``'s case and timing):
 
+* "pair sums row by row": the stabilised pass as one fused loop over the
+  pairs (``kernels.field_sum``, as the paper's passes are), as it was until
+  it was taken a column of the list at a time (``kernels.column_sum``);
 * "surface treatment by component": ``fluid.surface_treated`` written on
   the d components rather than on (N, d) arrays (bitwise the same result);
 * "+ division-free Wendland": the shifting's concentration gradient and
@@ -13,14 +17,16 @@ the paper step, in turns in one process (``schemes.py``'s case and timing):
   gradient's 1/r^2 formed from one 1/r per pair (re/r as re (1/r), 1/r^2 as
   (1/r)^2), the pass then dividing once where it divided three times.
 
-The pair loop that XLA emits for these passes on CPU is scalar: its sums
+The row-by-row loop that XLA emits for a pass on CPU is scalar: its sums
 run over the K neighbours in order, and LLVM does not vectorise a float
 sum it may not reorder (``XLA_FLAGS=--xla_dump_to=DIR`` writes the loop's
-LLVM IR; the stabilised pass's has no vector instruction). A pair's cost
-is then the latency and count of its scalar operations.
+LLVM IR; the row-by-row stabilised pass's has no vector instruction). A
+pair's cost is then the latency and count of its scalar operations. Taken
+a column at a time, the loops run over the rows and are vectorised.
 
-Neither is the package's code: each is patched in while its step is traced.
-The step after 10 steps is compared with the stabilised one as it is.
+None of the rewrites is the package's code: each is patched in while its
+step is traced. The step after 10 steps is compared with the stabilised
+one as it is.
 
     python experiments/bench/stabilised_forms.py [--rounds 8]
 
@@ -117,6 +123,10 @@ def diffusion_one_division(pairs, dn, fluid_pair, re: float):
 FORMS = {
     "paper": ("paper", []),
     "stabilised": ("stabilised", []),
+    "stabilised, pair sums row by row": (
+        "stabilised",
+        [(kernels, "column_sum", kernels.field_sum)],
+    ),
     "stabilised, surface treatment by component": (
         "stabilised",
         [(fluid, "surface_treated", surface_treated_by_component)],
@@ -167,7 +177,8 @@ def built(case: str, form: str):
 
 def pass_alone(case: str) -> dict:
     """The pass that differs, alone: the paper's gradient pass (2) and the
-    stabilised pass as it is and with the division-free Wendland, on the
+    stabilised pass as it is, row by row, and with the division-free
+    Wendland and one division a pair, on the
     case's particles jittered by 1e-4 l0 (so that no pair sits on the
     lattice), in turns: {name: best ms per call of the rounds}."""
     sim = Simulation.from_config(case_config(case, "stabilised"))
@@ -185,6 +196,12 @@ def pass_alone(case: str) -> dict:
         ),
         "stabilised pass": (
             [],
+            lambda x, n, p, idx: fluid.stabilised_sums(
+                static, params, x, n, p, idx, pt.tag
+            ),
+        ),
+        "stabilised pass, row by row": (
+            FORMS["stabilised, pair sums row by row"][1],
             lambda x, n, p, idx: fluid.stabilised_sums(
                 static, params, x, n, p, idx, pt.tag
             ),
