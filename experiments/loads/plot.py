@@ -817,18 +817,26 @@ def chance_line(what: str, cases: dict, c: dict) -> list[str]:
 
 def calibration(groups: dict) -> list[str]:
     """Lines that sum up every second ensemble (``repeated``) against its
-    first (``chance``), and the first half of the seeds of every
-    eight-member ensemble against its second half (``halves``)."""
-    pairs, cases = [], {}
+    first (``chance``), one line for each scheme (the paper scheme's
+    first), and the first half of the seeds of every eight-member ensemble
+    against its second half (``halves``)."""
+    by_scheme: dict = {}
     for (scheme, dtype, l0, jitter), second in sorted(groups.items(), reverse=True):
-        first = groups.get(("paper", dtype, l0, jitter))
+        base = scheme.split(f", {SECOND_ENSEMBLE}")[0]
+        first = groups.get((base, dtype, l0, jitter))
         if SECOND_ENSEMBLE not in scheme or first is None:
             continue
+        pairs, cases = by_scheme.setdefault(base, ([], {}))
         cases.setdefault(dtype, []).append(f"{l0:g}")
         pairs.append((first, second))
     out = []
-    if c := chance(pairs):
-        out = chance_line("The second ensembles against the first", cases, c)
+    for base in sorted(by_scheme, key=lambda b: (b != "paper", b)):
+        pairs, cases = by_scheme[base]
+        what = "The second ensembles against the first"
+        if base != "paper":
+            what = f"The {base} scheme's second ensembles against its first"
+        if c := chance(pairs):
+            out += chance_line(what, cases, c)
     return out + halves(groups)
 
 
