@@ -6,6 +6,8 @@ process (``schemes.py``'s case and timing):
 * "pair sums row by row": the stabilised pass as one fused loop over the
   pairs (``kernels.field_sum``, as the paper's passes are), as it was until
   it was taken a column of the list at a time (``kernels.column_sum``);
+  and "paper, pair sums by columns": every pass of the paper step taken a
+  column at a time;
 * "surface treatment by component": ``fluid.surface_treated`` written on
   the d components rather than on (N, d) arrays (bitwise the same result);
 * "+ division-free Wendland": the shifting's concentration gradient and
@@ -25,8 +27,8 @@ pair's cost is then the latency and count of its scalar operations. Taken
 a column at a time, the loops run over the rows and are vectorised.
 
 None of the rewrites is the package's code: each is patched in while its
-step is traced. The step after 10 steps is compared with the stabilised
-one as it is.
+step is traced. The step after 10 steps is compared with its scheme's
+step as it is.
 
     python experiments/bench/stabilised_forms.py [--rounds 8]
 
@@ -122,6 +124,10 @@ def diffusion_one_division(pairs, dn, fluid_pair, re: float):
 # each row: (scheme of schemes.SCHEMES, [(module, name, replacement)])
 FORMS = {
     "paper": ("paper", []),
+    "paper, pair sums by columns": (
+        "paper",
+        [(kernels, "field_sum", kernels.column_sum)],
+    ),
     "stabilised": ("stabilised", []),
     "stabilised, pair sums row by row": (
         "stabilised",
@@ -235,10 +241,11 @@ def main() -> None:
     args = ap.parse_args()
     runs = {f: built(args.case, f) for f in FORMS}
     ms = timed_rounds({f: r[0][:3] for f, r in runs.items()}, args.rounds)
-    x_ref = runs["stabilised"][1].particles.x
     rows = []
     for form in FORMS:
+        scheme = FORMS[form][0]
         x = runs[form][1].particles.x
+        x_ref = runs[scheme][1].particles.x  # its scheme's step as it is
         rows.append(
             {
                 "form": form,
@@ -248,9 +255,9 @@ def main() -> None:
                 "ratio_round_median": round(
                     float(np.median(np.divide(ms[form], ms["paper"]))), 3
                 ),
-                # after 10 steps, against the stabilised step as it is
+                # after 10 steps, against its scheme's step as it is
                 "max_dx_m": None
-                if form == "paper"
+                if form == scheme
                 else float(jnp.max(jnp.abs(x - x_ref))),
             }
         )
@@ -278,8 +285,8 @@ def table(rows: list[dict], meta: dict) -> str:
         f"float32, in turns, {meta['rounds']} rounds (best of 3 each), "
         f"{meta['cores']} cores, {meta['cpu']} "
         "(`python experiments/bench/stabilised_forms.py`). The last column: "
-        "the largest position difference after 10 steps from the stabilised "
-        "step as it is.",
+        "the largest position difference after 10 steps from the "
+        "step of its scheme as it is.",
         "",
         "| form | best ms | median ms | x paper (best) | "
         "x paper (median of rounds) | max dx after 10 steps, m |",
