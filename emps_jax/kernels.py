@@ -4,8 +4,10 @@ number density (9), pressure gradient (2), Laplacian (3) and the collision guard
 Radii ``re`` are in metres. Neighbour sums run over a dense (N, K) index array
 ``idx`` in jax-md's convention: ``idx[i, k] == N`` marks an empty slot. They
 visit all the columns of ``idx`` in one fused pass (``field_sum``), the
-fastest measured on CPU in 2D and 3D (``CHANGELOG.md``: blocks of 4-16
-columns were 1.1-1.6x slower).
+fastest measured on CPU in 2D and 3D for the paper's passes
+(``CHANGELOG.md``: blocks of 4-16 columns were 1.1-1.6x slower). A pass
+with much arithmetic a pair is faster a column at a time, in loops over
+the rows that LLVM vectorises (``column_sum``, the stabilised pass).
 
 How a pass is written decides its speed on CPU more than what it computes
 (``CHANGELOG.md``, measured pass by pass before the other layouts were removed):
@@ -262,11 +264,11 @@ def column_sum(term, x, fields, tag, idx, rows: int, init, safe_r: float):
     vectorised), this form's loops run over the rows, which LLVM
     vectorises; it pays for that by storing each column's shared values
     and reading and writing the sums once per column. It is the faster form
-    where a pair carries much arithmetic: the stabilised pass
-    (``fluid.stabilised_sums``) at 2D 90 k float32 took 7.0 against 11.4 ms
-    alone, timed in turns; the paper's passes, with less arithmetic a pair,
-    made the paper step 4-10 % slower in this form
-    (``experiments/bench/stabilised_forms.py``). The sums agree with
+    where a pair carries much arithmetic: the stabilised step
+    (``fluid.stabilised_sums``) costs 1.22x the paper step at 2D 90 k
+    float32 with its pass by columns and 1.48x row by row, timed in turns;
+    the paper's passes, with less arithmetic a pair, gain nothing by
+    columns (``experiments/bench/stabilised_forms.py``). The sums agree with
     ``field_sum``'s to round-off, not to the bit."""
     return _neighbour_sums(term, x, fields, tag, idx, rows, init, safe_r, _by_column)
 
