@@ -266,7 +266,8 @@ def column_sum(term, x, fields, tag, idx, rows: int, init, safe_r: float):
     and reading and writing the sums once per column. It is the faster form
     where a pair carries much arithmetic: the stabilised step
     (``fluid.stabilised_sums``) costs 1.22x the paper step at 2D 90 k
-    float32 with its pass by columns and 1.48x row by row, timed in turns;
+    float32 with its pass by columns and 1.48x row by row, in turns in
+    one run;
     the paper's passes, with less arithmetic a pair, gain nothing by
     columns (``experiments/bench/stabilised_forms.py``). The sums agree with
     ``field_sum``'s to round-off, not to the bit."""
