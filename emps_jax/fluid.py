@@ -286,7 +286,8 @@ def carried_density(static: Static, params: Params, x_star, idx, pt: Particles):
 def stabilised_sums(static: Static, params: Params, x_star, n, p, idx, tag) -> dict:
     """Step 4 of the stabilised scheme, one pass over the moving rows at r*,
     taken a column of the list at a time (``kernels.column_sum``: 1.22x the
-    paper step where row by row it cost 1.48x):
+    paper step where row by row it cost 1.48x, in one run of
+    ``experiments/bench/stabilised_forms.py`` at commit 5580bdf):
 
     * "grad_p": <grad P> of (2), (N, d) Pa/m, each neighbour's P formed
       from its n by (8), so that one gather of n serves this and the

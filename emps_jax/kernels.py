@@ -5,9 +5,9 @@ Radii ``re`` are in metres. Neighbour sums run over a dense (N, K) index array
 ``idx`` in jax-md's convention: ``idx[i, k] == N`` marks an empty slot. They
 visit all the columns of ``idx`` in one fused pass (``field_sum``), the
 fastest measured on CPU in 2D and 3D for the paper's passes
-(``CHANGELOG.md``: blocks of 4-16 columns were 1.1-1.6x slower). A pass
-with much arithmetic a pair is faster a column at a time, in loops over
-the rows that LLVM vectorises (``column_sum``, the stabilised pass).
+(``CHANGELOG.md``: blocks of 4-16 columns were 1.1-1.6x slower). The
+stabilised pass, with much arithmetic a pair, was faster a column at a
+time, in loops over the rows that LLVM vectorises (``column_sum``).
 
 How a pass is written decides its speed on CPU more than what it computes
 (``CHANGELOG.md``, measured pass by pass before the other layouts were removed):
@@ -263,22 +263,24 @@ def column_sum(term, x, fields, tag, idx, rows: int, init, safe_r: float):
     row's neighbours is a float sum LLVM may not reorder, so it is not
     vectorised), this form's loops run over the rows, which LLVM
     vectorises; it pays for that by storing each column's shared values
-    and reading and writing the sums once per column. It is the faster form
-    where a pair carries much arithmetic: the stabilised step
-    (``fluid.stabilised_sums``) costs 1.22x the paper step at 2D 90 k
-    float32 with its pass by columns and 1.48x row by row, in turns in
-    one run;
-    the paper's passes, with less arithmetic a pair, gain nothing by
-    columns (``experiments/bench/stabilised_forms.py``). The sums agree with
-    ``field_sum``'s to round-off, not to the bit."""
+    and reading and writing the sums once per column. It was the faster
+    form for the stabilised pass, which carries much arithmetic a pair:
+    the stabilised step (``fluid.stabilised_sums``) cost 1.22x the paper
+    step at 2D 90 k float32 with its pass by columns and 1.48x row by
+    row, in turns in one run (``experiments/bench/stabilised_forms.md``
+    at commit 5580bdf; 1.13x and 1.34x in its committed, slower run).
+    The paper's passes, with less arithmetic a pair, gained nothing by
+    columns there (1.01x). The sums agree with ``field_sum``'s to
+    round-off, not to the bit. Each term's leaves are cast to init's
+    dtype (a scan's carry keeps its dtype; ``field_sum`` would promote)."""
     return _neighbour_sums(term, x, fields, tag, idx, rows, init, safe_r, _by_column)
 
 
 def _neighbour_sums(term, x, fields, tag, idx, rows, init, safe_r, sums_of):
     """What ``field_sum`` and ``column_sum`` share: the pairs' terms of the
     list's rows (``sums_of(terms_of, idx, acc)`` adds them to acc, where
-    ``terms_of(idx_part)`` evaluates ``term`` on the pairs of a part of the
-    list's rows, (rows, k)), then the (rows, d) sums stacked."""
+    ``terms_of(idx_part)`` evaluates ``term`` on the pairs of some of the
+    list's columns, all its rows: (rows, k)), then the (rows, d) sums stacked."""
     fields, acc = _split(fields), _split(init)
     dtype = jax.tree.leaves(init)[0].dtype
     own = jax.tree.map(lambda a: a[:rows, None], fields)
@@ -308,7 +310,7 @@ def _by_column(terms_of, idx, acc):
 
     def add_column(acc, column):
         terms = terms_of(column[:, None])
-        return jax.tree.map(lambda a, t: a + t[:, 0], acc, terms), None
+        return jax.tree.map(lambda a, t: a + t[:, 0].astype(a.dtype), acc, terms), None
 
     return lax.scan(add_column, acc, idx.T)[0]
 

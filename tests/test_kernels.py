@@ -180,7 +180,7 @@ def test_column_sum_equals_field_sum_with_its_derivatives(dim):
     x = np.concatenate([x, wall])
     tag = jnp.asarray([Tag.FLUID] * fluid + [Tag.WALL] * len(wall), jnp.int8)
     idx = brute_idx(x, 2.7 * l0)
-    assert bool(jnp.any(idx == len(x)))  # empty slots in some rows
+    assert bool(jnp.any(idx[:fluid] == len(x)))  # empty slots in summed rows
     u = jnp.asarray(rng.normal(size=(len(x), dim)))
     p = jnp.asarray(rng.uniform(0, 5, len(x)))
     w = jnp.asarray(rng.normal(size=(fluid, dim)))
@@ -279,11 +279,12 @@ def test_predictor_and_gradient_passes_store_nothing_per_pair():
     assert _stored_pair_arrays(gradient, args + (pt.x[:, 0] * 1e3,), pairs) == []
 
 
-def test_stabilised_pass_stores_nothing_per_pair():
+def test_stabilised_pass_builds_no_array_of_all_pairs():
     """The stabilised scheme's one pass (gradient, density diffusion and
     shifting sums, ``fluid.stabilised_sums``, taken a column of the list at
-    a time) stores no value per pair: each column's shared values are
-    (rows,), and the columns' terms are added to the sums, not kept."""
+    a time) builds no float array with a value for every pair (rows, K):
+    the columns' terms are added to the sums, not kept. Each column's
+    shared values are stored as (rows,) arrays, which this does not see."""
     from emps_jax import config, fluid
     from emps_jax.rollout import Simulation
 
