@@ -160,25 +160,37 @@ def member_groups(path: Path) -> dict[tuple, list]:
 
 
 def lobovsky_summary(name: str = "lobovsky_members", jitter: float = 1e-6) -> None:
-    """The docs' table of the paper scheme's ensembles (results/NAME.json,
-    members jittered by ``jitter`` l0), one row per H/l0 and probe, in
-    results/lobovsky_summary.md: the scores of the members' mean history,
-    the bias with the standard error of the members' own biases, and each
-    peak as the mean's peak; the members' own peaks as mean +- standard
-    error. Where the resolutions hold different numbers of members, the
-    larger ensembles are also scored on their first members only, as many
-    as the smallest holds."""
+    """The docs' tables of the ensembles (results/NAME.json, members
+    jittered by ``jitter`` l0), the paper scheme's first, then any other
+    scheme's, in results/lobovsky_summary.md (``summary_of``); and where a
+    scheme has ensembles at an H/l0 where the paper's has too, how its
+    mean's scores differ from the paper's there (``against_paper``)."""
     from emps_jax import config
 
     cfg = config.load("lobovsky_2d", [])
-    groups = {
-        k[0]: v
-        for k, v in member_groups(OUT / f"{name}.json").items()
-        if k[1] == "paper" and k[3] == jitter
-    }
-    fewest = min(len(v) for v in groups.values())
-    se = standard_error
-    # each member's scores and the mean history's, all probes, once per H/l0
+    by_scheme: dict = {}
+    for k, v in member_groups(OUT / f"{name}.json").items():
+        if k[3] == jitter:
+            by_scheme.setdefault(k[1], {})[k[0]] = v
+    schemes = sorted(by_scheme, key=lambda s: (s != "paper", s))
+    lines = []
+    for scheme in schemes:
+        lines += summary_of(
+            scheme,
+            by_scheme[scheme],
+            *scores_of(by_scheme[scheme], cfg),
+            name,
+            jitter,
+            cfg,
+        )
+    for scheme in schemes[1:]:
+        lines += against_paper(scheme, by_scheme["paper"], by_scheme[scheme], cfg)
+    (OUT / "lobovsky_summary.md").write_text("\n".join(lines[1:]) + "\n")
+
+
+def scores_of(groups: dict, cfg) -> tuple[dict, dict]:
+    """({res: each member's scores}, {res: the members' mean's scores}),
+    all probes, of one scheme's ensembles {res: members}."""
     own_of = {
         res: [lobovsky_case.ensemble_scores([m], cfg) for m in members]
         for res, members in groups.items()
@@ -187,9 +199,22 @@ def lobovsky_summary(name: str = "lobovsky_members", jitter: float = 1e-6) -> No
         res: lobovsky_case.ensemble_scores(members, cfg)
         for res, members in groups.items()
     }
+    return own_of, mean_of
 
+
+def summary_of(scheme, groups, own_of, mean_of, name, jitter, cfg) -> list[str]:
+    """One scheme's two tables: one row per H/l0 and probe, the scores of
+    the members' mean history, the bias with the standard error of the
+    members' own biases, and each peak as the mean's peak; the members'
+    own peaks as mean +- standard error. Where the resolutions hold
+    different numbers of members, the larger ensembles are also scored on
+    their first members only, as many as the smallest holds. Then the
+    bias from one H/l0 to the next finer. Starts with a blank line."""
+    fewest = min(len(v) for v in groups.values())
+    se = standard_error
     lines = [
-        "Lobovsky et al. (2014), the paper scheme's ensembles (members jittered "
+        "",
+        f"Lobovsky et al. (2014), the {scheme} scheme's ensembles (members jittered "
         f"by {jitter:g} l0; `plot.py`, from results/{name}.json): the scores of "
         "the members' mean history (5 ms running mean, tau 3-6.6); bias (SE): "
         "SE the standard error of the members' own biases; each peak: the "
@@ -224,6 +249,9 @@ def lobovsky_summary(name: str = "lobovsky_members", jitter: float = 1e-6) -> No
                 + " | ".join(f"{e[k]:.2f}" for k in peaks)
                 + f" | {e['impact_tau']:.3f} |"
             )
+    ordered = sorted(groups)
+    if len(ordered) < 2:
+        return lines
     lines += [
         "",
         "The bias from one H/l0 to the next finer: the change of the mean's "
@@ -233,7 +261,6 @@ def lobovsky_summary(name: str = "lobovsky_members", jitter: float = 1e-6) -> No
         "| from | to | probe | change | SE of the difference | in SE |",
         "|---|---|---|---|---|---|",
     ]
-    ordered = sorted(groups)
     for a, b in zip(ordered, ordered[1:], strict=False):
         for probe in lobovsky_case.PROBE_NAMES:
             (b0, s0), (b1, s1) = (
@@ -248,7 +275,56 @@ def lobovsky_summary(name: str = "lobovsky_members", jitter: float = 1e-6) -> No
                 f"| {a} | {b} | {probe} | {b1 - b0:+.3f} | {size:.3f} | "
                 f"{abs(b1 - b0) / size:.1f} |"
             )
-    (OUT / "lobovsky_summary.md").write_text("\n".join(lines) + "\n")
+    return lines
+
+
+def against_paper(scheme: str, paper: dict, other: dict, cfg) -> list[str]:
+    """The table of how ``scheme``'s ensembles differ from the paper
+    scheme's at each H/l0 both have, each scored on its first M members,
+    M the smaller ensemble's size (a mean's RMS and noise fall with M):
+    the means' bias, its difference in standard errors of the difference
+    (from the members' own biases), RMS, noise and 5 ms peak.
+    paper, other: {res: members}. Starts with a blank line."""
+    both = sorted(set(paper) & set(other))
+    if not both:
+        return []
+    lines = [
+        "",
+        f"The {scheme} scheme against the paper scheme at each H/l0, both "
+        "scored on as many members (M, each scheme's first): the means' bias, "
+        "the bias's difference in standard errors of the difference (from the "
+        "members' own biases), RMS, noise and 5 ms peak, paper / "
+        f"{scheme}.",
+        "",
+        "| H/l0 | M | probe | bias | difference (SE) | RMS | noise | peak 5 ms |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for res in both:
+        m = min(len(paper[res]), len(other[res]))
+        scored = []
+        for members in (paper[res][:m], other[res][:m]):
+            own = [lobovsky_case.ensemble_scores([x], cfg) for x in members]
+            scored.append((own, lobovsky_case.ensemble_scores(members, cfg)))
+        for probe in lobovsky_case.PROBE_NAMES:
+            (own_p, mean_p), (own_s, mean_s) = (
+                ([o[probe] for o in own], mean[probe]) for own, mean in scored
+            )
+            size = np.hypot(
+                *(standard_error([o["bias"] for o in own]) for own in (own_p, own_s))
+            )
+            bp, bs = mean_p["bias"], mean_s["bias"]
+
+            lines.append(
+                f"| {res} | {m} | {probe} | {bp:+.3f} / {bs:+.3f} | {bs - bp:+.3f} "
+                f"({abs(bs - bp) / size:.1f}) | {_pair(mean_p, mean_s, 'rms')} | "
+                f"{_pair(mean_p, mean_s, 'noise')} | {_pair(mean_p, mean_s, 'peak', 2)} |"
+            )
+    return lines
+
+
+def _pair(a: dict, b: dict, key: str, digits: int = 3) -> str:
+    """'a[key] / b[key]' to ``digits`` decimals."""
+    return f"{a[key]:.{digits}f} / {b[key]:.{digits}f}"
 
 
 def lobovsky_ensemble(
