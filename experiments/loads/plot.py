@@ -159,32 +159,41 @@ def member_groups(path: Path) -> dict[tuple, list]:
     return groups
 
 
-def lobovsky_summary(name: str = "lobovsky_members", jitter: float = 1e-6) -> None:
+def lobovsky_summary(
+    name: str = "lobovsky_members", jitter: float = 1e-6, dtype: str = "float64"
+) -> None:
     """The docs' tables of the ensembles (results/NAME.json, members
-    jittered by ``jitter`` l0), the paper scheme's first, then any other
-    scheme's, in results/lobovsky_summary.md (``summary_of``); and where a
-    scheme has ensembles at an H/l0 where the paper's has too, how its
-    mean's scores differ from the paper's there (``against_paper``)."""
+    jittered by ``jitter`` l0, run in ``dtype``), the paper scheme's first,
+    then any other scheme's, in results/lobovsky_summary.md
+    (``summary_of``); and where a scheme has ensembles at an H/l0 where the
+    paper's has too, how its scores differ from the paper's there
+    (``against_paper``)."""
     from emps_jax import config
 
     cfg = config.load("lobovsky_2d", [])
     by_scheme: dict = {}
-    for k, v in member_groups(OUT / f"{name}.json").items():
-        if k[3] == jitter:
-            by_scheme.setdefault(k[1], {})[k[0]] = v
+    for (res, scheme, kind, spread), members in member_groups(
+        OUT / f"{name}.json"
+    ).items():
+        if spread == jitter and kind == dtype:
+            by_scheme.setdefault(scheme, {})[res] = members
     schemes = sorted(by_scheme, key=lambda s: (s != "paper", s))
+    scored = {scheme: scores_of(by_scheme[scheme], cfg) for scheme in schemes}
     lines = []
     for scheme in schemes:
         lines += summary_of(
-            scheme,
-            by_scheme[scheme],
-            *scores_of(by_scheme[scheme], cfg),
-            name,
-            jitter,
-            cfg,
+            scheme, by_scheme[scheme], *scored[scheme], name, jitter, cfg
         )
-    for scheme in schemes[1:]:
-        lines += against_paper(scheme, by_scheme["paper"], by_scheme[scheme], cfg)
+    if "paper" in by_scheme:
+        for scheme in schemes[1:]:
+            lines += against_paper(
+                scheme,
+                by_scheme["paper"],
+                by_scheme[scheme],
+                scored["paper"][0],
+                scored[scheme][0],
+                cfg,
+            )
     (OUT / "lobovsky_summary.md").write_text("\n".join(lines[1:]) + "\n")
 
 
@@ -202,14 +211,24 @@ def scores_of(groups: dict, cfg) -> tuple[dict, dict]:
     return own_of, mean_of
 
 
+def in_standard_errors(change: float, se_change: float) -> str:
+    """|change| / se_change to one decimal; "n/a" where the standard
+    error is zero (an ensemble of one member)."""
+    return f"{abs(change) / se_change:.1f}" if se_change > 0 else "n/a"
+
+
 def summary_of(scheme, groups, own_of, mean_of, name, jitter, cfg) -> list[str]:
-    """One scheme's two tables: one row per H/l0 and probe, the scores of
-    the members' mean history, the bias with the standard error of the
-    members' own biases, and each peak as the mean's peak; the members'
-    own peaks as mean +- standard error. Where the resolutions hold
-    different numbers of members, the larger ensembles are also scored on
-    their first members only, as many as the smallest holds. Then the
-    bias from one H/l0 to the next finer. Starts with a blank line."""
+    """One scheme's tables as markdown lines, starting with a blank line.
+
+    groups: {res: members}; own_of, mean_of: {res: each member's scores},
+    {res: the members' mean's scores} (``scores_of``). The first table has
+    one row per H/l0 and probe: the scores of the members' mean history,
+    the bias with the standard error of the members' own biases, and each
+    peak as the mean's peak; the members' own peaks as mean +- standard
+    error. Where the resolutions hold different numbers of members, the
+    larger ensembles are also scored on their first members only, as many
+    as the smallest holds. Where the scheme has two H/l0 or more, a second
+    table: the bias from one H/l0 to the next finer."""
     fewest = min(len(v) for v in groups.values())
     se = standard_error
     lines = [
@@ -270,21 +289,27 @@ def summary_of(scheme, groups, own_of, mean_of, name, jitter, cfg) -> list[str]:
                 )
                 for res in (a, b)
             )
-            size = np.hypot(s0, s1)
+            se_change = np.hypot(s0, s1)
             lines.append(
-                f"| {a} | {b} | {probe} | {b1 - b0:+.3f} | {size:.3f} | "
-                f"{abs(b1 - b0) / size:.1f} |"
+                f"| {a} | {b} | {probe} | {b1 - b0:+.3f} | {se_change:.3f} | "
+                f"{in_standard_errors(b1 - b0, se_change)} |"
             )
     return lines
 
 
-def against_paper(scheme: str, paper: dict, other: dict, cfg) -> list[str]:
-    """The table of how ``scheme``'s ensembles differ from the paper
-    scheme's at each H/l0 both have, each scored on its first M members,
-    M the smaller ensemble's size (a mean's RMS and noise fall with M):
-    the means' bias, its difference in standard errors of the difference
-    (from the members' own biases), RMS, noise and 5 ms peak.
-    paper, other: {res: members}. Starts with a blank line."""
+def against_paper(
+    scheme: str, paper: dict, other: dict, paper_own: dict, other_own: dict, cfg
+) -> list[str]:
+    """The table, as markdown lines starting with a blank line, of how
+    ``scheme``'s ensembles differ from the paper scheme's at each H/l0 both
+    have; [] where they share none. Each scheme is scored on its first M
+    members, M the smaller ensemble's size (a mean's RMS and noise fall
+    with M): the means' bias, its difference and that in standard errors
+    of the difference (from the members' own biases), RMS, noise, 5 ms
+    peak and impact tau.
+
+    paper, other: {res: members}; paper_own, other_own: {res: each
+    member's scores} (``scores_of``)."""
     both = sorted(set(paper) & set(other))
     if not both:
         return []
@@ -292,39 +317,47 @@ def against_paper(scheme: str, paper: dict, other: dict, cfg) -> list[str]:
         "",
         f"The {scheme} scheme against the paper scheme at each H/l0, both "
         "scored on as many members (M, each scheme's first): the means' bias, "
-        "the bias's difference in standard errors of the difference (from the "
-        "members' own biases), RMS, noise and 5 ms peak, paper / "
-        f"{scheme}.",
+        "the bias's difference and that in standard errors of the difference "
+        "(from the members' own biases), RMS, noise, 5 ms peak and impact "
+        f"tau, paper / {scheme}.",
         "",
-        "| H/l0 | M | probe | bias | difference (SE) | RMS | noise | peak 5 ms |",
-        "|---|---|---|---|---|---|---|---|",
+        "| H/l0 | M | probe | bias | difference | in SE | RMS | noise "
+        "| peak 5 ms | impact tau |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for res in both:
         m = min(len(paper[res]), len(other[res]))
-        scored = []
-        for members in (paper[res][:m], other[res][:m]):
-            own = [lobovsky_case.ensemble_scores([x], cfg) for x in members]
-            scored.append((own, lobovsky_case.ensemble_scores(members, cfg)))
+        paper_mean, other_mean = (
+            lobovsky_case.ensemble_scores(members[res][:m], cfg)
+            for members in (paper, other)
+        )
         for probe in lobovsky_case.PROBE_NAMES:
-            (own_p, mean_p), (own_s, mean_s) = (
-                ([o[probe] for o in own], mean[probe]) for own, mean in scored
+            se_change = np.hypot(
+                *(
+                    standard_error([o[probe]["bias"] for o in own[res][:m]])
+                    for own in (paper_own, other_own)
+                )
             )
-            size = np.hypot(
-                *(standard_error([o["bias"] for o in own]) for own in (own_p, own_s))
-            )
-            bp, bs = mean_p["bias"], mean_s["bias"]
-
-            lines.append(
-                f"| {res} | {m} | {probe} | {bp:+.3f} / {bs:+.3f} | {bs - bp:+.3f} "
-                f"({abs(bs - bp) / size:.1f}) | {_pair(mean_p, mean_s, 'rms')} | "
-                f"{_pair(mean_p, mean_s, 'noise')} | {_pair(mean_p, mean_s, 'peak', 2)} |"
-            )
+            paper_scores, other_scores = paper_mean[probe], other_mean[probe]
+            change = other_scores["bias"] - paper_scores["bias"]
+            cells = [
+                _pair(paper_scores, other_scores, "bias", signed=True),
+                f"{change:+.3f}",
+                in_standard_errors(change, se_change),
+                _pair(paper_scores, other_scores, "rms"),
+                _pair(paper_scores, other_scores, "noise"),
+                _pair(paper_scores, other_scores, "peak", 2),
+                _pair(paper_scores, other_scores, "impact_tau"),
+            ]
+            lines.append(f"| {res} | {m} | {probe} | " + " | ".join(cells) + " |")
     return lines
 
 
-def _pair(a: dict, b: dict, key: str, digits: int = 3) -> str:
-    """'a[key] / b[key]' to ``digits`` decimals."""
-    return f"{a[key]:.{digits}f} / {b[key]:.{digits}f}"
+def _pair(a: dict, b: dict, key: str, digits: int = 3, signed: bool = False) -> str:
+    """'a[key] / b[key]' to ``digits`` decimals (with the sign where
+    ``signed``)."""
+    form = f"{'+' if signed else ''}.{digits}f"
+    return f"{a[key]:{form}} / {b[key]:{form}}"
 
 
 def lobovsky_ensemble(
