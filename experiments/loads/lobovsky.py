@@ -165,22 +165,28 @@ def one(res: int, scheme: str, dtype: str, sets: tuple = (), tag: str = "") -> d
     }
 
 
-def member(
-    res: int, scheme: str, dtype: str, seed: int, jitter: float, sensor_x=None
-) -> dict:
-    """One member of an ensemble of the same dam break: the fluid's start
-    moved by up to ``jitter`` l0 (``scene.jitter``, seed ``seed``). Keeps each
-    probe's history as 0.5 ms block means (``output.probe_dt``), p* (T,),
-    with the sensors on the wall's face as built (``on_the_face``), or at
-    x = ``sensor_x`` m."""
+def member_sets(res: int, seed: int, jitter: float, sensor_x=None):
+    """A member's overrides of ``lobovsky_2d``, and where its sensors sit:
+    (sensor point, overrides). The sensors on the wall's face as built
+    (``on_the_face``), or at x = ``sensor_x`` m."""
     face = on_the_face(H / res) if sensor_x is None else (sensor_x, SENSOR[1])
-    sets = [
+    return face, [
         f"numerics.l0={H / res}",
         probes_at(face),
         f"scene.jitter={jitter}",
         f"scene.seed={seed}",
         f"output.probe_dt={BLOCK}",
     ]
+
+
+def member(
+    res: int, scheme: str, dtype: str, seed: int, jitter: float, sensor_x=None
+) -> dict:
+    """One member of an ensemble of the same dam break: the fluid's start
+    moved by up to ``jitter`` l0 (``scene.jitter``, seed ``seed``). Keeps each
+    probe's history as 0.5 ms block means (``output.probe_dt``), p* (T,),
+    with the sensors where ``member_sets`` puts them."""
+    face, sets = member_sets(res, seed, jitter, sensor_x)
     cfg, sim, stats, wall, rec = store.probed_run("lobovsky_2d", scheme, dtype, sets)
     every = max(1, round(BLOCK / sim.dt))
     t = (rec["step"] - (every - 1) / 2) * sim.dt  # the blocks' centres

@@ -1,14 +1,16 @@
 """What one Lobovsky ensemble member costs in each scheme, timed side by
-side: a member of ``lobovsky.py`` (float64, every fluid particle jittered by
-1e-6 l0, seed 1), the paper scheme's and then the stabilised scheme's, in
-one process, ``--rounds`` times in turns.
+side: a member of ``lobovsky.py`` (``lobovsky.member_sets``: float64, every
+fluid particle jittered by 1e-6 l0, seed 1, its probes), the paper scheme's
+and then the stabilised scheme's, in one process, ``--rounds`` times in
+turns.
 
 The members' own ``wall_s`` in results/lobovsky_members.json were taken
 in different sessions, on machines whose speed differs (at H/l0 = 160 the
 paper scheme's members took 559-917 s, the stabilised scheme's, in later
-sessions, 1724-2161 s). Only times taken in turns compare the schemes. Each row also gives the neighbour-list rebuilds, the list's
-reallocations and its final width: a scheme that moved particles further
-would rebuild more often.
+sessions, 1724-2161 s). Only times taken in turns compare the schemes.
+Each row also gives the neighbour-list rebuilds, the list's reallocations
+and its final width: a scheme that moved particles further would rebuild
+more often.
 
     python experiments/loads/member_cost.py --res 80            # ~10 min
     python experiments/loads/member_cost.py --res 160 --t-end 0.1
@@ -21,35 +23,22 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import lobovsky
 import store
 
-from emps_jax import config
-from emps_jax.rollout import Simulation
-
 HERE = Path(__file__).parent
-H = 0.3  # m, lobovsky_2d's column height
 SCHEMES = ("paper", "stabilised")
 
 
 def one(res: int, scheme: str, t_end: float) -> dict:
-    """One member of ``scheme`` at H/l0 = res to ``t_end`` s: its run
-    statistics (``Simulation.run``'s dict) and the particle count."""
-    cfg = config.load(
-        "lobovsky_2d",
-        [
-            "numerics.dtype='float64'",
-            f"numerics.scheme='{scheme}'",
-            f"numerics.l0={H / res}",
-            f"time.t_end={t_end}",
-            "time.save_dt=0.01",
-            "time.frames_per_chunk=10",
-            "output.plot=false",
-            "scene.jitter=1e-06",
-            "scene.seed=1",
-        ],
+    """One member (seed 1) of ``scheme`` at H/l0 = res, run to ``t_end`` s:
+    its run statistics (``Simulation.run``'s dict) and the particle
+    count."""
+    _, sets = lobovsky.member_sets(res, seed=1, jitter=1e-6)
+    _, sim, stats, _, _ = store.probed_run(
+        "lobovsky_2d", scheme, "float64", [*sets, f"time.t_end={t_end}"]
     )
-    sim = Simulation.from_config(cfg)
-    return sim.run(progress=False) | {"particles": sim.n_particles}
+    return stats | {"particles": sim.n_particles}
 
 
 def main() -> None:
